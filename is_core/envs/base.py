@@ -1,0 +1,227 @@
+"""The one contract every batched environment of ``is_core`` follows.
+
+A :class:`BatchedEnv` holds ``B`` independent copies of one multi-agent task and steps
+them together with torch tensors, so the same code runs on CPU and GPU.
+
+Shapes (``B`` environments, ``N`` agents, ``O`` observation features, ``A`` action features):
+
+* ``reset(seed) -> obs[B, N, O]``
+* ``step(actions[B, N, A]) -> (obs[B, N, O], reward[B, N], terminated[B], truncated[B], info)``
+
+Rules shared by all environments:
+
+* Actions live in ``[-1, 1]^A`` for every environment (deterministic tanh actors output that
+  range). Finite actions outside it are clipped to it; wrong shape, dtype, device, NaN or
+  infinite values raise :class:`ValueError`.
+* Every environment resets itself automatically when its episode reaches the time limit
+  (``truncated``) or a terminal state (``terminated``). The observation returned for it is
+  then the first observation of the new episode, and ``info["final_obs"]`` ``[B, N, O]``
+  holds the last observation of the finished one (equal to ``obs`` where nothing ended),
+  so a learner can bootstrap through a time limit.
+* ``info["t"]`` ``[B]`` (long) is the step counter inside the current episode *after* the
+  auto-reset (0 for an environment that just restarted).
+* All randomness comes from ``self.generator``, a :class:`torch.Generator` the environment
+  owns on its device. ``get_state()`` returns every tensor of the state (generator included)
+  and ``set_state()`` restores it exactly.
+* ``dtype`` is float32 by default; float64 is used by the parity tests.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, ClassVar
+
+import torch
+
+
+def _check_positive_int(name: str, value: Any, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+class BatchedEnv:
+    """Base class of the batched environments. Subclasses implement the task.
+
+    Subclasses set ``n_agents``, ``obs_dim``, ``action_dim``, ``episode_length`` in their
+    ``__init__`` (before calling :meth:`_init_common`) and implement :meth:`_reset_envs`,
+    :meth:`_step`, :meth:`_observe`, :meth:`_state_tensors` / :meth:`_load_state_tensors`
+    and :meth:`heuristic`.
+    """
+
+    #: short name used in ids and files, e.g. ``"PP"``
+    name: ClassVar[str] = "base"
+    n_agents: int
+    obs_dim: int
+    action_dim: int
+    episode_length: int
+
+    def _init_common(self, num_envs: int, device: str | torch.device, dtype: torch.dtype, seed: int | None) -> None:
+        self.num_envs = _check_positive_int("num_envs", num_envs)
+        self.device = torch.device(device)
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
+        self.dtype = dtype
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(0 if seed is None else int(seed))
+        self.t = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+
+    # ------------------------------------------------------------------ public API
+    def reset(self, seed: int | None = None) -> torch.Tensor:
+        """Reset all ``B`` environments; reseed the generator first when ``seed`` is given.
+
+        Returns ``obs[B, N, O]``.
+        """
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
+        every = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        self._reset_envs(every)
+        self.t.zero_()
+        return self._observe()
+
+    def step(self, actions: torch.Tensor):
+        """Advance every environment by one step.
+
+        ``actions[B, N, A]`` in ``[-1, 1]`` (clipped). Returns ``obs[B, N, O]``,
+        ``reward[B, N]``, ``terminated[B]``, ``truncated[B]`` and ``info`` with
+        ``final_obs[B, N, O]`` and ``t[B]`` (see the module docstring).
+        """
+        actions = self.check_actions(actions)
+        reward, terminated, extra = self._step(actions)
+        self.t += 1
+        truncated = (self.t >= self.episode_length) & ~terminated
+        obs = self._observe()
+        done = terminated | truncated
+        final_obs = obs
+        if bool(done.any()):
+            final_obs = obs.clone()
+            self._reset_envs(done)
+            self.t[done] = 0
+            obs = self._observe()
+        info = {"final_obs": final_obs, "t": self.t.clone(), **extra}
+        return obs, reward, terminated, truncated, info
+
+    def check_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """Validate ``actions`` and clip finite values to ``[-1, 1]``."""
+        shape = (self.num_envs, self.n_agents, self.action_dim)
+        if not isinstance(actions, torch.Tensor):
+            raise ValueError(f"actions must be a torch.Tensor of shape {shape}, got {type(actions).__name__}")
+        if tuple(actions.shape) != shape:
+            raise ValueError(f"actions must have shape [B, N, A] = {list(shape)}, got {list(actions.shape)}")
+        if not actions.is_floating_point():
+            raise ValueError(f"actions must be a floating-point tensor (float32 or float64), got {actions.dtype}")
+        if actions.device != self.device:
+            raise ValueError(f"actions are on {actions.device} but the environment is on {self.device}; move them with .to({str(self.device)!r})")
+        if not bool(torch.isfinite(actions).all()):
+            raise ValueError("actions contain NaN or infinite values; allowed: finite values, clipped to [-1, 1]")
+        return actions.to(self.dtype).clamp(-1.0, 1.0)
+
+    def get_state(self) -> dict[str, torch.Tensor]:
+        """Every tensor of the state, the generator's state included (copies)."""
+        state = {k: v.clone() for k, v in self._state_tensors().items()}
+        state["t"] = self.t.clone()
+        state["generator"] = self.generator.get_state()
+        return state
+
+    def set_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore a state produced by :meth:`get_state` (or built by hand for tests)."""
+        state = dict(state)
+        if "generator" in state:
+            self.generator.set_state(state.pop("generator"))
+        if "t" in state:
+            self.t.copy_(state.pop("t").to(self.device))
+        self._load_state_tensors({k: v.to(self.device) for k, v in state.items()})
+
+    def observation_space(self, agent: int = 0):
+        """Gymnasium ``Box`` of one agent's observation."""
+        import gymnasium as gym
+        import numpy as np
+
+        low, high = self.observation_bounds()
+        return gym.spaces.Box(low=low, high=high, shape=(self.obs_dim,), dtype=np.float32 if self.dtype == torch.float32 else np.float64)
+
+    def action_space(self, agent: int = 0):
+        """Gymnasium ``Box`` of one agent's action, ``[-1, 1]^A``."""
+        import gymnasium as gym
+        import numpy as np
+
+        return gym.spaces.Box(low=-1.0, high=1.0, shape=(self.action_dim,), dtype=np.float32 if self.dtype == torch.float32 else np.float64)
+
+    def observation_bounds(self) -> tuple[float, float]:
+        return -math.inf, math.inf
+
+    def random_actions(self, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Uniform random actions ``[B, N, A]`` in ``[-1, 1]`` (from ``generator``, default the env's)."""
+        g = self.generator if generator is None else generator
+        u = torch.rand(self.num_envs, self.n_agents, self.action_dim, generator=g, device=self.device, dtype=self.dtype)
+        return 2.0 * u - 1.0
+
+    def settings(self) -> dict[str, Any]:
+        """The settings this environment was built with (JSON-friendly)."""
+        return dict(self._settings)
+
+    # ------------------------------------------------------------------ to implement
+    def _reset_envs(self, mask: torch.Tensor) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _step(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, dict]:  # pragma: no cover
+        """Apply clipped ``actions[B,N,A]``; return ``reward[B,N]``, ``terminated[B]``, extra info."""
+        raise NotImplementedError
+
+    def _observe(self) -> torch.Tensor:  # pragma: no cover
+        raise NotImplementedError
+
+    def _state_tensors(self) -> dict[str, torch.Tensor]:  # pragma: no cover
+        raise NotImplementedError
+
+    def _load_state_tensors(self, state: dict[str, torch.Tensor]) -> None:  # pragma: no cover
+        raise NotImplementedError
+
+    def heuristic(self, obs: torch.Tensor) -> torch.Tensor:  # pragma: no cover
+        """A scripted policy: ``obs[B, N, O] -> actions[B, N, A]``."""
+        raise NotImplementedError
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSpec:
+    """One registered environment id: a class and the preset keyword arguments."""
+
+    id: str
+    cls: type
+    kwargs: dict
+    description: str
+
+
+_REGISTRY: dict[str, EnvSpec] = {}
+
+
+def register(id: str, cls: type, description: str, **kwargs) -> None:
+    if id in _REGISTRY:
+        raise ValueError(f"environment id {id!r} is already registered")
+    _REGISTRY[id] = EnvSpec(id=id, cls=cls, kwargs=dict(kwargs), description=description)
+
+
+def registered_ids() -> list[str]:
+    return list(_REGISTRY)
+
+
+def spec(id: str) -> EnvSpec:
+    if id not in _REGISTRY:
+        raise ValueError(f"unknown environment id {id!r}; registered ids: {', '.join(_REGISTRY)}")
+    return _REGISTRY[id]
+
+
+def make(id: str, num_envs: int = 1, *, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32,
+         seed: int | None = None, **overrides) -> BatchedEnv:
+    """Build ``num_envs`` copies of the registered environment ``id``.
+
+    ``overrides`` replace preset settings; a keyword the environment does not know raises
+    :class:`ValueError` listing the allowed ones.
+    """
+    s = spec(id)
+    kwargs = {**s.kwargs, **overrides}
+    allowed = s.cls.setting_names()
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown setting(s) {unknown} for {id!r}; allowed: {sorted(allowed)}")
+    return s.cls(num_envs=num_envs, device=device, dtype=dtype, seed=seed, **kwargs)
