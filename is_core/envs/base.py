@@ -46,7 +46,9 @@ class BatchedEnv:
     Subclasses set ``n_agents``, ``obs_dim``, ``action_dim``, ``episode_length`` in their
     ``__init__`` (before calling :meth:`_init_common`) and implement :meth:`_reset_envs`,
     :meth:`_step`, :meth:`_observe`, :meth:`_state_tensors` / :meth:`_load_state_tensors`
-    and :meth:`heuristic`.
+    and :meth:`heuristic`. Their ``__init__(self, num_envs, device, dtype, seed, **settings)``
+    validates the settings (``ValueError`` naming the setting and what is allowed), stores them
+    as ``self._settings`` (a JSON-friendly dict) and calls :meth:`_init_common` first.
     """
 
     #: short name used in ids and files, e.g. ``"PP"``
@@ -65,6 +67,14 @@ class BatchedEnv:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(0 if seed is None else int(seed))
         self.t = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+
+    @classmethod
+    def setting_names(cls) -> list[str]:
+        """Keyword settings of this environment: the ``__init__`` parameters beyond the common ones."""
+        import inspect
+
+        common = {"self", "num_envs", "device", "dtype", "seed"}
+        return [p for p in inspect.signature(cls.__init__).parameters if p not in common]
 
     # ------------------------------------------------------------------ public API
     def reset(self, seed: int | None = None) -> torch.Tensor:
