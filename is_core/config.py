@@ -1,0 +1,207 @@
+"""One frozen, typed configuration per run, validated once.
+
+Every number the training uses is a named field of :class:`TrainConfig` with its meaning in
+``help``. Settings that depend on the environment (message and attention dimensions of the
+paper's Table 2) are ``None`` in a preset and filled in by :meth:`TrainConfig.resolve`, which
+also validates everything. The paper's settings are named presets (:data:`PRESETS`).
+
+>>> cfg = preset("paper", env="PP-N3-v0", scheme="is").resolve()
+>>> cfg.message_dim, cfg.attention_dim, cfg.horizon
+(5, 5, 5)
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+
+def _f(default, help: str, **kw):
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata={"help": help, **kw})
+    return field(default=default, metadata={"help": help, **kw})
+
+
+#: message dimension d_m and attention dimension d_k by environment family (paper Table 2)
+MESSAGE_DIM = {"PP": 5, "CN": 3, "TJ": 3}
+ATTENTION_DIM = {"PP": 5, "CN": 3, "TJ": 3}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything one training run needs. Build with :func:`preset` and ``dataclasses.replace``
+    or :meth:`from_dict`; call :meth:`resolve` before use."""
+
+    # ---- what is trained
+    env: str = _f("PP-N3-v0", "registered environment id (is_core.envs.registered_ids())")
+    scheme: str = _f("is", "communication scheme (is_core.schemes.registered_schemes())")
+    seeds: tuple = _f((0,), "training seeds; all of them train in one process as stacked members")
+    # ---- budget and schedule (authors' code)
+    total_steps: int = _f(3_010_000, "environment steps per seed (paper: 301 x 10,000)")
+    num_envs: int = _f(1, "training environments per seed stepped together (the authors' code uses 1)")
+    warmup_steps: int = _f(10_000, "steps per seed with uniform random actions before learning starts")
+    update_every: int = _f(4, "environment steps per gradient step; the steps are done at episode ends")
+    eval_every: int = _f(10_000, "evaluate every this many steps per seed")
+    eval_episodes: int = _f(10, "evaluation episodes (no exploration noise, fixed evaluation seeds)")
+    eval_seed: int = _f(1_000_003, "seed of the evaluation environments, the same at every evaluation and for every training seed")
+    checkpoint_every: int = _f(100_000, "write a checkpoint every this many steps per seed (a multiple of eval_every)")
+    # ---- MADDPG (paper Table 2, appendix A; authors' code where the paper is silent)
+    buffer_size: int = _f(200_000, "replay capacity in environment steps per seed")
+    batch_size: int = _f(128, "minibatch size per seed and gradient step")
+    gamma: float = _f(0.99, "discount factor")
+    polyak: float = _f(0.995, "target networks: target <- polyak * target + (1 - polyak) * online, every gradient step")
+    actor_lr: float = _f(3e-4, "Adam learning rate of the actors and of the message parameters trained through them (code 3e-4; paper 5e-4)")
+    critic_lr: float = _f(3e-4, "Adam learning rate of the centralized critics (code 3e-4; paper 5e-4)")
+    predictor_lr: float = _f(1e-4, "Adam learning rate of the ITGM predictors f_a and f_o (code 1e-4)")
+    hidden: tuple = _f((128, 128), "hidden layer sizes of actors, critics and message networks (ReLU)")
+    exploration_sigma: float = _f(0.15, "std of the Gaussian noise added to the tanh actions (then clipped to [-1, 1])")
+    # ---- communication (paper Table 2 and section 4)
+    message_dim: typing.Optional[int] = _f(None, "message dimension d_m; None: Table 2's value for the environment (PP 5, CN/TJ 3)")
+    attention_dim: typing.Optional[int] = _f(None, "attention dimension d_k; None: Table 2's value for the environment (PP 5, CN/TJ 3)")
+    horizon: int = _f(5, "H, the length of the imagined trajectory (including the true step t)")
+    attention: bool = _f(True, "IS: attention module on; False replaces it by the average alpha = 1/H (Fig. 4 ablation)")
+    predictor_hidden: tuple = _f((128, 64, 128), "hidden sizes of the observation predictor f_o (code 128-64-128)")
+    action_predictor_hidden: tuple = _f((128, 128), "hidden sizes of the action predictor f_a")
+    dial_sigma: float = _f(2.0, "DIAL: std of the channel noise added to the message logits in training")
+    # ---- machinery
+    device: str = _f("cpu", "torch device, e.g. cpu or cuda")
+    threads: typing.Optional[int] = _f(None, "torch intra-op threads; None leaves torch's default")
+    progress: bool = _f(True, "show a tqdm progress bar")
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def field_names(cls) -> list[str]:
+        return [f.name for f in fields(cls)]
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any], base: "TrainConfig | None" = None) -> "TrainConfig":
+        """A config from ``values`` on top of ``base`` (default: the class defaults).
+
+        Unknown keys are errors listing the allowed ones; values are converted to the
+        field's type (so JSON and command-line strings work) or refused.
+        """
+        allowed = cls.field_names()
+        unknown = sorted(set(values) - set(allowed))
+        if unknown:
+            raise ValueError(f"unknown config field(s) {unknown}; allowed fields: {', '.join(allowed)}")
+        base = base or cls()
+        hints = typing.get_type_hints(cls)
+        converted = {k: _convert(k, v, hints[k]) for k, v in values.items()}
+        return dataclasses.replace(base, **converted)
+
+    def replace(self, **changes) -> "TrainConfig":
+        return TrainConfig.from_dict(changes, base=self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: (list(getattr(self, f.name)) if isinstance(getattr(self, f.name), tuple) else getattr(self, f.name)) for f in fields(self)}
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=False)
+
+    # ------------------------------------------------------------------ validation
+    def resolve(self) -> "TrainConfig":
+        """Fill the environment-dependent fields and validate every field; returns a new config."""
+        from . import envs, schemes
+
+        if self.env not in envs.registered_ids():
+            raise ValueError(f"env: unknown environment id {self.env!r}; allowed: {', '.join(envs.registered_ids())}")
+        if self.scheme not in schemes.registered_schemes():
+            raise ValueError(f"scheme: unknown scheme {self.scheme!r}; allowed: {', '.join(schemes.registered_schemes())}")
+        family = self.env.split("-")[0]
+        cfg = dataclasses.replace(
+            self,
+            message_dim=self.message_dim if self.message_dim is not None else MESSAGE_DIM[family],
+            attention_dim=self.attention_dim if self.attention_dim is not None else ATTENTION_DIM[family],
+        )
+        cfg._validate()
+        schemes.scheme_class(cfg.scheme).check_config(cfg)
+        return cfg
+
+    def _validate(self) -> None:
+        def need(ok: bool, name: str, allowed: str) -> None:
+            if not ok:
+                raise ValueError(f"{name}: {getattr(self, name)!r} is not allowed; {allowed}")
+
+        need(len(self.seeds) >= 1 and all(isinstance(s, int) and s >= 0 for s in self.seeds), "seeds", "give one or more non-negative integers")
+        need(len(set(self.seeds)) == len(self.seeds), "seeds", "seeds must be distinct")
+        for name in ("total_steps", "num_envs", "update_every", "eval_every", "eval_episodes", "checkpoint_every",
+                     "buffer_size", "batch_size", "horizon", "message_dim", "attention_dim"):
+            need(getattr(self, name) >= 1, name, "must be an integer >= 1")
+        need(self.horizon >= 1, "horizon", "H must be >= 1")
+        need(self.warmup_steps >= 0, "warmup_steps", "must be >= 0")
+        need(self.eval_seed >= 0, "eval_seed", "must be >= 0")
+        need(self.batch_size <= self.buffer_size, "batch_size", f"must not exceed buffer_size ({self.buffer_size})")
+        need(0.0 <= self.gamma <= 1.0, "gamma", "must be in [0, 1]")
+        need(0.0 <= self.polyak < 1.0, "polyak", "must be in [0, 1)")
+        for name in ("actor_lr", "critic_lr", "predictor_lr"):
+            need(self.__dict__[name] > 0.0, name, "a learning rate must be > 0")
+        need(self.exploration_sigma >= 0.0, "exploration_sigma", "must be >= 0")
+        need(self.dial_sigma >= 0.0, "dial_sigma", "must be >= 0")
+        for name in ("hidden", "predictor_hidden", "action_predictor_hidden"):
+            need(len(getattr(self, name)) >= 1 and all(h >= 1 for h in getattr(self, name)), name, "give one or more layer sizes >= 1")
+        need(self.checkpoint_every % self.eval_every == 0, "checkpoint_every", f"must be a multiple of eval_every ({self.eval_every}) so a resumed run logs the same evaluations")
+        need(self.threads is None or self.threads >= 1, "threads", "None or an integer >= 1")
+
+
+def _convert(name: str, value: Any, hint: Any) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin is typing.Union and type(None) in args:
+        if value is None or (isinstance(value, str) and value.lower() == "none"):
+            return None
+        hint = next(a for a in args if a is not type(None))
+    try:
+        if hint is bool:
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, str) and value.lower() in ("true", "1", "yes", "false", "0", "no"):
+                return value.lower() in ("true", "1", "yes")
+            raise TypeError
+        if hint is int:
+            if isinstance(value, bool):
+                raise TypeError
+            if isinstance(value, float) and not value.is_integer():
+                raise TypeError
+            if isinstance(value, str):
+                value = float(value) if any(c in value for c in ".eE") else int(value)
+                if isinstance(value, float) and not value.is_integer():
+                    raise TypeError
+            return int(value)
+        if hint is float:
+            if isinstance(value, bool):
+                raise TypeError
+            return float(value)
+        if hint is str:
+            if not isinstance(value, str):
+                raise TypeError
+            return value
+        if hint is tuple:
+            if isinstance(value, str):
+                value = [v for v in value.replace(",", " ").split()]
+            if not isinstance(value, (list, tuple)):
+                raise TypeError
+            return tuple(_convert(name, v, int) for v in value)
+    except (TypeError, ValueError):
+        pass
+    else:
+        return value
+    raise ValueError(f"{name}: {value!r} has the wrong type; expected {getattr(hint, '__name__', hint)}")
+
+
+#: the paper's settings (Table 2 + the authors' code), and small ones for tests and CI
+PRESETS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(),
+    # A configuration that shrinks the paper's budget so every scheme x environment runs for
+    # real in seconds (tests, the ci book profile). Network sizes stay the paper's.
+    "tiny": TrainConfig(total_steps=2_000, warmup_steps=500, eval_every=1_000, checkpoint_every=1_000,
+                        buffer_size=5_000, batch_size=32, eval_episodes=2, progress=False),
+}
+
+
+def preset(name: str, **overrides) -> TrainConfig:
+    """The named preset with ``overrides`` applied (validated when resolved)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; allowed: {', '.join(PRESETS)}")
+    return TrainConfig.from_dict(overrides, base=PRESETS[name])

@@ -1,0 +1,182 @@
+"""The MADDPG backbone every scheme shares (paper appendix A, section 4.3).
+
+Per agent ``i`` (stacked over seeds and agents, member-major ``[S, N, B, F]``):
+
+* a deterministic tanh actor ``mu_i(o_i, deliver(m^{t-1})_i)``;
+* a centralized critic ``Q_i(o_1..o_N, a_1..a_N)`` that sees no message;
+* target copies of both (the scheme's networks included), updated by polyak averaging.
+
+The losses are small functions of tensors: :func:`td_target`, :func:`critic_loss` (eq. 9/14),
+:func:`actor_loss` (eq. 10/15; through the recomputed messages also eq. 11) and
+:func:`polyak_update`. :class:`MADDPG` wires them to the networks and optimisers.
+"""
+from __future__ import annotations
+
+import copy
+
+import torch
+from torch import nn
+
+from .nn import StackedMLP, member_generators
+from .schemes import scheme_class
+from .schemes.base import SchemeContext, all_agents
+
+
+# ----------------------------------------------------------------------------- losses
+def td_target(reward: torch.Tensor, done: torch.Tensor, next_q: torch.Tensor, gamma: float) -> torch.Tensor:
+    """``y = r + gamma * (1 - done) * Q'(x', a')``; ``done`` is 1 only at a true terminal state."""
+    return reward + gamma * (1.0 - done) * next_q
+
+
+def critic_loss(q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Eq. (9): ``E[(y - Q(x, a))^2]``; ``q, y[S,N,B,1] -> [S,N]`` (one value per member)."""
+    return (y.detach() - q).pow(2).mean(dim=(-2, -1))
+
+
+def actor_loss(q_own_action: torch.Tensor) -> torch.Tensor:
+    """Eq. (10): minimise ``-Q_i(x, a_1.., mu_i(o_i, m), ..a_N)``; ``[S,N,B,1] -> [S,N]``."""
+    return (-q_own_action).mean(dim=(-2, -1))
+
+
+@torch.no_grad()
+def polyak_update(target: list[torch.Tensor], online: list[torch.Tensor], polyak: float) -> None:
+    """``target <- polyak * target + (1 - polyak) * online``, in place."""
+    torch._foreach_lerp_(target, online, 1.0 - polyak)
+
+
+def scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
+    """Identity forward; gradient multiplied by ``scale`` (eq. 11's 1/N over receivers)."""
+    return x * scale + (x * (1.0 - scale)).detach()
+
+
+def joint_actions_with_own(act: torch.Tensor, own: torch.Tensor) -> torch.Tensor:
+    """For member ``i``: every agent's replay action except agent ``i``'s, which is ``own_i``.
+
+    ``act[S,N,B,A]`` (replay), ``own[S,N,B,A]`` (policy outputs) -> ``[S,N,B,N*A]``.
+    """
+    s, n, b, a = act.shape
+    eye = torch.eye(n, device=act.device, dtype=act.dtype).view(1, n, 1, n, 1)
+    replay = act.permute(0, 2, 1, 3).unsqueeze(1)              # [S,1,B,N,A]
+    mine = own.permute(0, 2, 1, 3).unsqueeze(1)                # [S,1,B,N,A]; slot i of member i is used
+    return (eye * mine + (1.0 - eye) * replay).reshape(s, n, b, n * a)
+
+
+def to_members(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Replay rows ``[S, B, N, F]`` -> member-major ``[S, N, B, F]``; flags ``[S, B, 1]`` -> ``[S, 1, B, 1]``."""
+    out = {}
+    for k, v in batch.items():
+        out[k] = v.transpose(1, 2) if v.dim() == 4 else (v.unsqueeze(1) if v.dim() == 3 and v.shape[-1] == 1 else v)
+    out["reward"] = batch["reward"].transpose(1, 2).unsqueeze(-1)   # [S,N,B,1]
+    return out
+
+
+# ----------------------------------------------------------------------------- networks
+class Agents(nn.Module):
+    """The decentralised part: stacked actors plus the message scheme."""
+
+    def __init__(self, ctx: SchemeContext):
+        super().__init__()
+        cfg = ctx.config
+        self.scheme = scheme_class(cfg.scheme)(ctx)
+        self.actor = StackedMLP(ctx.n_seeds, ctx.n_agents, ctx.obs_dim + self.scheme.extra_dim, cfg.hidden, ctx.action_dim, "tanh")
+        self.actor.reset_parameters(member_generators(ctx.seeds, stream=1))
+
+    def policy(self, obs: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
+        """``a = mu(o, deliver(m^{t-1}, o))``: ``[S,N,B,O], [S,N,B,d_m] -> [S,N,B,A]``."""
+        extra = self.scheme.deliver(received, obs)
+        return self.actor(torch.cat([obs, extra], dim=-1) if extra.shape[-1] else obs)
+
+    def send(self, obs: torch.Tensor, act: torch.Tensor, received: torch.Tensor, *, training: bool):
+        return self.scheme.send(obs, act, received, self.policy, training=training)
+
+
+class Critics(nn.Module):
+    """Stacked centralized critics ``Q_i(o_1..o_N, a_1..a_N)``."""
+
+    def __init__(self, ctx: SchemeContext):
+        super().__init__()
+        n, o, a = ctx.n_agents, ctx.obs_dim, ctx.action_dim
+        self.q = StackedMLP(ctx.n_seeds, n, n * (o + a), ctx.config.hidden, 1, "none")
+        self.q.reset_parameters(member_generators(ctx.seeds, stream=2))
+
+    def forward(self, obs: torch.Tensor, joint_act: torch.Tensor) -> torch.Tensor:
+        """``obs[S,N,B,O]`` and joint actions ``[S,1 or N,B,N*A]`` -> ``Q[S,N,B,1]``."""
+        joint_obs = all_agents(obs)
+        if joint_act.shape[1] != 1:
+            joint_obs = joint_obs.expand(-1, joint_act.shape[1], -1, -1)
+        return self.q(torch.cat([joint_obs, joint_act], dim=-1))
+
+
+class MADDPG(nn.Module):
+    """Networks, targets, optimisers and the update of one stacked (seeds x agents) learner."""
+
+    def __init__(self, ctx: SchemeContext):
+        super().__init__()
+        cfg = ctx.config
+        self.ctx, self.cfg = ctx, cfg
+        self.agents = Agents(ctx)
+        self.critics = Critics(ctx)
+        self.target_agents = copy.deepcopy(self.agents).requires_grad_(False)
+        self.target_critics = copy.deepcopy(self.critics).requires_grad_(False)
+        scheme = self.agents.scheme
+        self.actor_optimizer = torch.optim.Adam(list(self.agents.actor.parameters()) + scheme.actor_parameters(), lr=cfg.actor_lr)
+        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=cfg.critic_lr)
+        aux = scheme.auxiliary_parameters()
+        self.aux_optimizer = torch.optim.Adam(aux, lr=cfg.predictor_lr) if aux else None
+        self._online = [p for p in list(self.agents.parameters()) + list(self.critics.parameters())]
+        self._target = [p for p in list(self.target_agents.parameters()) + list(self.target_critics.parameters())]
+
+    @property
+    def scheme(self):
+        return self.agents.scheme
+
+    def recompute_messages(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict]:
+        """``m^{t-1}`` from the stored ``o^{t-1}, a^{t-1}, m^{t-2}`` with the current parameters (zero at t = 0)."""
+        m_prev, extras = self.agents.send(b["obs_prev"], b["act_prev"], b["msg_pp"], training=True)
+        return m_prev * (1.0 - b["first"]), extras
+
+    def losses(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Every loss of one gradient step on the member-major batch ``b`` (see :func:`to_members`);
+        each loss is ``[S, N]``, one value per member."""
+        n = self.ctx.n_agents
+        m_prev, _ = self.recompute_messages(b)
+        with torch.no_grad():
+            m_t, _ = self.target_agents.send(b["obs"], b["act"], m_prev.detach(), training=True)
+            next_act = self.target_agents.policy(b["next_obs"], m_t)
+            next_q = self.target_critics(b["next_obs"], all_agents(next_act))
+            y = td_target(b["reward"], b["done"], next_q, self.cfg.gamma)
+        q = self.critics(b["obs"], all_agents(b["act"]))
+        out = {"critic_loss": critic_loss(q, y)}
+        received = scale_gradient(m_prev, 1.0 / n) if self.scheme.differentiable else m_prev.detach()
+        own = self.agents.policy(b["obs"], received)
+        q_pi = self.critics(b["obs"], joint_actions_with_own(b["act"], own))
+        out["actor_loss"] = actor_loss(q_pi)
+        aux = self.scheme.auxiliary_loss(b, policy=self.agents.policy, critic=self.critics, messages_prev=m_prev.detach())
+        if aux is not None:
+            out["auxiliary_loss"], metrics = aux
+            out.update(metrics)
+        out["q_mean"] = q.detach().mean(dim=(-2, -1))
+        return out
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One gradient step of critics, actors (+ message parameters) and auxiliary networks, then polyak.
+
+        All three losses are computed with the parameters before the step; each loss is
+        differentiated only with respect to its own parameter group (so the actor loss leaves
+        the critics untouched), then the three Adam steps run and the targets follow.
+        """
+        out = self.losses(to_members(batch))
+        groups = [(out["critic_loss"], self.critic_optimizer)]
+        groups.append((out["actor_loss"], self.actor_optimizer))
+        if self.aux_optimizer is not None:
+            groups.append((out["auxiliary_loss"], self.aux_optimizer))
+        for loss, opt in groups:
+            loss = loss.sum()  # members are independent: summing keeps each member's own gradient
+            params = [p for g in opt.param_groups for p in g["params"]]
+            grads = torch.autograd.grad(loss, params, allow_unused=True)
+            for p, g in zip(params, grads):
+                p.grad = g if g is not None else torch.zeros_like(p)
+        for _, opt in groups:
+            opt.step()
+        polyak_update(self._target, self._online, self.cfg.polyak)
+        return {k: v.detach() for k, v in out.items() if torch.is_tensor(v)}

@@ -1,0 +1,108 @@
+"""Stacked networks: every agent's (and every seed's) copy of a network in one module.
+
+A *member* is one (seed, agent) pair. Weights carry two leading member axes ``[S, N]`` and a
+forward pass is one batched matmul per layer, with no Python loop over agents or seeds.
+Inputs are laid out member-major, ``x[S, N, B, F]`` (``S`` seeds, ``N`` agents, ``B`` batch);
+an input shared by all agents of a seed may be given as ``[S, 1, B, F]`` and is broadcast.
+
+Each member's parameters are its own slice of the stacked tensor, so any elementwise
+optimiser (Adam included) applied to the stacked tensor is exactly the same as applying it
+to each member separately, provided the loss is a *sum* over members.
+
+Initialisation follows :class:`torch.nn.Linear` (uniform in ``+-1/sqrt(fan_in)`` for
+weights and biases), drawn per seed from that seed's generator, so seed ``s`` starts from
+the same weights whether it trains alone or stacked with others.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+
+class StackedLinear(nn.Module):
+    """``y[s, i] = x[s, i] @ W[s, i] + b[s, i]`` for every member ``(s, i)``.
+
+    ``weight[S, N, in, out]``, ``bias[S, N, 1, out]`` (or no bias).
+    """
+
+    def __init__(self, n_seeds: int, n_agents: int, in_features: int, out_features: int, bias: bool = True):
+        super().__init__()
+        self.n_seeds, self.n_agents = n_seeds, n_agents
+        self.in_features, self.out_features = in_features, out_features
+        self.weight = nn.Parameter(torch.empty(n_seeds, n_agents, in_features, out_features))
+        self.bias = nn.Parameter(torch.empty(n_seeds, n_agents, 1, out_features)) if bias else None
+
+    def reset_parameters(self, generators: Sequence[torch.Generator]) -> None:
+        """Draw every seed's slice from ``generators[s]`` (on CPU, then copied to the device)."""
+        bound = 1.0 / math.sqrt(self.in_features) if self.in_features > 0 else 0.0
+        with torch.no_grad():
+            for s, g in enumerate(generators):
+                w = torch.rand(self.n_agents, self.in_features, self.out_features, generator=g, dtype=torch.float64)
+                self.weight[s].copy_((2 * w - 1) * bound)
+                if self.bias is not None:
+                    b = torch.rand(self.n_agents, 1, self.out_features, generator=g, dtype=torch.float64)
+                    self.bias[s].copy_((2 * b - 1) * bound)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x[S, N or 1, B, in] -> [S, N, B, out]``."""
+        if self.bias is not None:
+            if x.shape[1] == self.n_agents:
+                s, n, b, f = x.shape
+                out = torch.baddbmm(self.bias.reshape(s * n, 1, -1), x.reshape(s * n, b, f), self.weight.reshape(s * n, f, -1))
+                return out.reshape(s, n, b, -1)
+            return torch.matmul(x, self.weight) + self.bias
+        return torch.matmul(x, self.weight)
+
+    def extra_repr(self) -> str:
+        return f"members=[{self.n_seeds}, {self.n_agents}], in={self.in_features}, out={self.out_features}, bias={self.bias is not None}"
+
+
+_ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "none": None, "sigmoid": torch.sigmoid}
+
+
+class StackedMLP(nn.Module):
+    """An MLP per member: ``in -> hidden... (ReLU) -> out (output activation)``.
+
+    ``forward(x[S, N or 1, B, in]) -> [S, N, B, out]``.
+    """
+
+    def __init__(self, n_seeds: int, n_agents: int, in_features: int, hidden: Sequence[int], out_features: int,
+                 out_activation: str = "none"):
+        super().__init__()
+        if out_activation not in _ACTIVATIONS:
+            raise ValueError(f"out_activation must be one of {sorted(_ACTIVATIONS)}, got {out_activation!r}")
+        sizes = [in_features, *hidden, out_features]
+        self.layers = nn.ModuleList(StackedLinear(n_seeds, n_agents, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+        self.out_activation = out_activation
+        self._out = _ACTIVATIONS[out_activation]
+
+    def reset_parameters(self, generators: Sequence[torch.Generator]) -> None:
+        for layer in self.layers:
+            layer.reset_parameters(generators)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        last = len(self.layers) - 1
+        for k, layer in enumerate(self.layers):
+            x = layer(x)
+            if k < last:
+                x = torch.relu(x)
+        return x if self._out is None else self._out(x)
+
+
+def member_generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:
+    """One CPU generator per seed for initialising network number ``stream`` of that seed."""
+    gens = []
+    for s in seeds:
+        g = torch.Generator()
+        g.manual_seed((int(s) * 1_000_003 + 7919 * int(stream)) % (2**63 - 1))
+        gens.append(g)
+    return gens
+
+
+def select_members(module: nn.Module, seeds: Sequence[int]) -> dict[str, torch.Tensor]:
+    """State dict of ``module`` restricted to the seed positions ``seeds`` (axis 0 of every tensor)."""
+    idx = torch.as_tensor(list(seeds), dtype=torch.long)
+    return {k: v.index_select(0, idx.to(v.device)).clone() for k, v in module.state_dict().items()}

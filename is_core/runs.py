@@ -1,0 +1,122 @@
+"""Run folders: the resolved config, tidy metrics, checkpoints. Figures are made from these files.
+
+A run folder holds
+
+* ``config.json``: the resolved :class:`~is_core.config.TrainConfig`, the environment's
+  settings, the git commit and the package versions;
+* ``metrics.csv``: one row per (evaluation, seed) with the columns of :data:`METRIC_COLUMNS`;
+* ``checkpoint.pt``: the latest checkpoint (written atomically: a temporary file, then rename).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from .config import TrainConfig
+
+METRIC_COLUMNS = ["step", "seed", "scheme", "env", "eval_return", "train_return", "critic_loss", "actor_loss",
+                  "auxiliary_loss", "updates", "env_steps_per_s", "wall_time_s"]
+#: columns that depend on the machine's speed, not on the computation
+TIMING_COLUMNS = ["env_steps_per_s", "wall_time_s"]
+
+
+def git_commit(path: str | Path = ".") -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or None
+    except Exception:  # pragma: no cover - git missing
+        return None
+
+
+def package_versions() -> dict[str, str]:
+    from importlib import metadata
+
+    versions = {"python": platform.python_version()}
+    for name in ("torch", "numpy", "pandas", "gymnasium", "pettingzoo", "is_core"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return versions
+
+
+def atomic_write_bytes(path: Path, write) -> None:
+    """Write through ``write(file_object)`` into ``path`` atomically."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_config(run_dir: Path, cfg: TrainConfig, env_settings: dict) -> None:
+    record = {"config": cfg.to_dict(), "env_settings": env_settings, "git_commit": git_commit(), "versions": package_versions()}
+    atomic_write_bytes(run_dir / "config.json", lambda f: f.write(json.dumps(record, indent=2).encode()))
+
+
+def write_metrics(run_dir: Path, rows: list[dict[str, Any]]) -> None:
+    def write(f):
+        import io
+
+        text = io.StringIO()
+        w = csv.DictWriter(text, fieldnames=METRIC_COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k) for k in METRIC_COLUMNS})
+        f.write(text.getvalue().encode())
+
+    atomic_write_bytes(Path(run_dir) / "metrics.csv", write)
+
+
+def save_checkpoint(run_dir: Path, state: dict) -> None:
+    atomic_write_bytes(Path(run_dir) / "checkpoint.pt", lambda f: torch.save(state, f))
+
+
+def load_checkpoint(run_dir: Path, map_location="cpu") -> dict:
+    return torch.load(Path(run_dir) / "checkpoint.pt", map_location=map_location, weights_only=False)
+
+
+def load_config(run_dir: str | Path) -> TrainConfig:
+    record = json.loads((Path(run_dir) / "config.json").read_text())
+    return TrainConfig.from_dict(record["config"])
+
+
+def load_metrics(run_dir: str | Path):
+    """``metrics.csv`` of one run folder as a pandas DataFrame."""
+    import pandas as pd
+
+    return pd.read_csv(Path(run_dir) / "metrics.csv")
+
+
+def find_runs(root: str | Path) -> list[Path]:
+    """Every run folder (a folder with ``config.json`` and ``metrics.csv``) below ``root``."""
+    root = Path(root)
+    return sorted(p.parent for p in root.rglob("metrics.csv") if (p.parent / "config.json").exists())
+
+
+def load_all_metrics(root: str | Path):
+    """Concatenated metrics of every run below ``root``, with a ``run`` column (folder name)
+    and the config fields ``horizon`` and ``attention`` (to tell ablations apart)."""
+    import pandas as pd
+
+    frames = []
+    for run in find_runs(root):
+        df = load_metrics(run)
+        cfg = load_config(run)
+        df["run"] = run.name
+        df["horizon"] = cfg.horizon
+        df["attention"] = cfg.attention
+        df["total_steps"] = cfg.total_steps
+        frames.append(df)
+    if not frames:
+        return pd.DataFrame(columns=METRIC_COLUMNS + ["run", "horizon", "attention", "total_steps"])
+    return pd.concat(frames, ignore_index=True)

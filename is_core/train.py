@@ -1,0 +1,319 @@
+"""The training and evaluation loop (paper Algorithm 1 on the MADDPG backbone).
+
+All seeds of a run train together: their networks are stacked members (:mod:`is_core.nn`),
+each seed has its own environments, replay rows, exploration noise and minibatch draws
+(independent random streams), and the update is one batched computation for all of them.
+
+Schedule (authors' code): ``warmup_steps`` of uniform random actions, then Gaussian noise
+``exploration_sigma`` on the tanh actions, clipped to ``[-1, 1]``; at the end of every
+episode, one gradient step per ``update_every`` environment steps of that episode; every
+``eval_every`` steps an evaluation on separate environments (no noise, the same
+``eval_seed`` every time, ``eval_episodes`` episodes). The logged return is the per-agent
+mean of the reward, summed over the episode.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from . import envs
+from .config import TrainConfig
+from .maddpg import MADDPG
+from .replay import ReplayBuffer
+from .runs import load_checkpoint, save_checkpoint, write_config, write_metrics
+from .schemes.base import SchemeContext
+
+
+def _to_members(x: torch.Tensor) -> torch.Tensor:
+    """Env layout ``[S, E, N, F]`` -> member-major ``[S, N, E, F]``."""
+    return x.transpose(1, 2)
+
+
+def _to_env(x: torch.Tensor) -> torch.Tensor:
+    return x.transpose(1, 2)
+
+
+class SeedEnvs:
+    """One batched environment per seed (independent generators), stepped together.
+
+    ``reset() -> obs[S, E, N, O]``; ``step(actions[S, E, N, A])`` -> stacked outputs.
+    """
+
+    def __init__(self, env_id: str, seeds, num_envs: int, device, seed_offset: int = 0, same_seed: int | None = None):
+        self.envs = [envs.make(env_id, num_envs, device=device, seed=(same_seed if same_seed is not None else s + seed_offset)) for s in seeds]
+        self.same_seed, self.seeds, self.seed_offset = same_seed, list(seeds), seed_offset
+        e = self.envs[0]
+        self.n_agents, self.obs_dim, self.action_dim, self.episode_length = e.n_agents, e.obs_dim, e.action_dim, e.episode_length
+
+    def reset(self) -> torch.Tensor:
+        if self.same_seed is not None:
+            return torch.stack([e.reset(seed=self.same_seed) for e in self.envs])
+        return torch.stack([e.reset(seed=s + self.seed_offset) for e, s in zip(self.envs, self.seeds)])
+
+    def step(self, actions: torch.Tensor):
+        outs = [e.step(a) for e, a in zip(self.envs, actions)]
+        obs = torch.stack([o[0] for o in outs])
+        reward = torch.stack([o[1] for o in outs])
+        term = torch.stack([o[2] for o in outs])
+        trunc = torch.stack([o[3] for o in outs])
+        final = torch.stack([o[4]["final_obs"] for o in outs])
+        return obs, reward, term, trunc, final
+
+    def get_state(self) -> list[dict]:
+        return [e.get_state() for e in self.envs]
+
+    def set_state(self, states: list[dict]) -> None:
+        for e, s in zip(self.envs, states):
+            e.set_state(s)
+
+
+def _generators(seeds, offset: int, device) -> list[torch.Generator]:
+    gens = []
+    for s in seeds:
+        g = torch.Generator(device=device)
+        g.manual_seed(int(s) * 7_777_777 + offset)
+        gens.append(g)
+    return gens
+
+
+@torch.no_grad()
+def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int, device="cpu",
+             record: bool = False) -> dict[str, Any]:
+    """Run ``episodes`` evaluation episodes per seed with the deterministic policy.
+
+    Every seed plays the same episodes (its environments are reset with ``eval_seed``).
+    Returns ``{"return": [S] per-agent mean of the summed reward, averaged over episodes}``;
+    with ``record=True`` also the per-step ``obs[T+1,S,E,N,O]``, ``actions``, ``rewards`` and the
+    scheme's extras (e.g. IS attention ``[T,S,N,E,H]`` and trajectories).
+    """
+    ev = SeedEnvs(env_id, seeds, episodes, device, same_seed=eval_seed)
+    obs = ev.reset()
+    s, e, n, _ = obs.shape
+    m_dim = learner.scheme.message_dim
+    received = obs.new_zeros(s, n, e, m_dim)
+    total = obs.new_zeros(s)
+    log: dict[str, list] = {"obs": [obs], "actions": [], "rewards": [], "messages": []}
+    for t in range(ev.episode_length):
+        o = _to_members(obs)
+        act = learner.agents.policy(o, received)
+        msg, extras = learner.agents.send(o, act, received, training=False)
+        obs, reward, term, trunc, final = ev.step(_to_env(act))
+        total += reward.mean(dim=-1).mean(dim=-1)  # per-agent mean, averaged over episodes
+        if record:
+            log["obs"][-1] = log["obs"][-1]
+            log["obs"].append(final)
+            log["actions"].append(_to_env(act))
+            log["rewards"].append(reward)
+            log["messages"].append(_to_env(msg))
+            for k, v in extras.items():
+                log.setdefault(k, []).append(v)
+        received = msg
+    out: dict[str, Any] = {"return": total.cpu()}
+    if record:
+        out.update({k: torch.stack(v).cpu() for k, v in log.items() if v})
+    return out
+
+
+class Trainer:
+    """Trains ``cfg.seeds`` together and writes the run folder ``run_dir``."""
+
+    def __init__(self, cfg: TrainConfig, run_dir: str | Path | None = None, *, resume: bool = False):
+        self.cfg = cfg = cfg.resolve()
+        if cfg.threads is not None:
+            torch.set_num_threads(cfg.threads)
+        self.device = torch.device(cfg.device)
+        self.run_dir = Path(run_dir) if run_dir is not None else None
+        seeds = list(cfg.seeds)
+        self.envs = SeedEnvs(cfg.env, seeds, cfg.num_envs, self.device)
+        e = self.envs
+        self.ctx = SchemeContext(seeds=tuple(seeds), n_agents=e.n_agents, obs_dim=e.obs_dim, action_dim=e.action_dim, config=cfg)
+        self.learner = MADDPG(self.ctx).to(self.device)
+        self.replay = ReplayBuffer(len(seeds), cfg.buffer_size, e.n_agents, e.obs_dim, e.action_dim,
+                                   self.learner.scheme.message_dim, device=self.device)
+        self.noise_gens = _generators(seeds, 11, self.device)
+        self.sample_gens = _generators(seeds, 23, self.device)
+        self.metrics: list[dict[str, Any]] = []
+        self.step = 0  # environment steps per seed
+        self.updates = 0
+        self._reset_episode_state()
+        self._reset_accumulators()
+        self.wall_time = 0.0
+        if self.run_dir is not None:
+            has_run = (self.run_dir / "config.json").exists()
+            if resume:
+                if not (self.run_dir / "checkpoint.pt").exists():
+                    raise ValueError(f"--resume: {self.run_dir} holds no checkpoint.pt to resume from")
+                self.load(load_checkpoint(self.run_dir, map_location=self.device))
+            elif has_run:
+                raise ValueError(f"run folder {self.run_dir} already holds a run; pass resume=True (--resume) to continue it, or choose another folder")
+            else:
+                self.run_dir.mkdir(parents=True, exist_ok=True)
+                write_config(self.run_dir, cfg, self.envs.envs[0].settings())
+
+    # ------------------------------------------------------------------ state
+    def _reset_episode_state(self) -> None:
+        obs = _to_members(self.envs.reset())
+        s, n, b, o = obs.shape
+        a, d = self.ctx.action_dim, self.learner.scheme.message_dim
+        self.obs = obs
+        self.received = obs.new_zeros(s, n, b, d)       # m^{t-1}
+        self.obs_prev = torch.zeros_like(obs)           # o^{t-1}
+        self.act_prev = obs.new_zeros(s, n, b, a)       # a^{t-1}
+        self.msg_pp = obs.new_zeros(s, n, b, d)         # m^{t-2}
+        self.first = obs.new_ones(s, 1, b, 1)           # t == 0
+        self.episode_return = obs.new_zeros(s, b)
+        self.pending_updates = 0.0
+
+    def _reset_accumulators(self) -> None:
+        s = len(self.cfg.seeds)
+        z = lambda: torch.zeros(s, dtype=torch.float64)
+        self.acc = {"return_sum": z(), "return_count": z(), "critic_loss": z(), "actor_loss": z(), "auxiliary_loss": z(), "n": 0}
+
+    def state_dict(self) -> dict:
+        return {
+            "learner": self.learner.state_dict(),
+            "optimizers": {k: getattr(self.learner, k).state_dict() for k in ("actor_optimizer", "critic_optimizer", "aux_optimizer") if getattr(self.learner, k) is not None},
+            "replay": self.replay.state_dict(),
+            "envs": self.envs.get_state(),
+            "loop": {k: getattr(self, k) for k in ("obs", "received", "obs_prev", "act_prev", "msg_pp", "first", "episode_return", "pending_updates", "step", "updates", "wall_time")},
+            "acc": self.acc,
+            "generators": {"noise": [g.get_state() for g in self.noise_gens], "sample": [g.get_state() for g in self.sample_gens]},
+            "metrics": self.metrics,
+            "config": self.cfg.to_dict(),
+        }
+
+    def load(self, state: dict) -> None:
+        self.learner.load_state_dict(state["learner"])
+        for k, v in state["optimizers"].items():
+            getattr(self.learner, k).load_state_dict(v)
+        self.replay.load_state_dict(state["replay"])
+        self.envs.set_state(state["envs"])
+        for k, v in state["loop"].items():
+            setattr(self, k, v)
+        self.acc = state["acc"]
+        for g, st in zip(self.noise_gens, state["generators"]["noise"]):
+            g.set_state(st)
+        for g, st in zip(self.sample_gens, state["generators"]["sample"]):
+            g.set_state(st)
+        self.metrics = state["metrics"]
+        if self.run_dir is not None:
+            write_metrics(self.run_dir, self.metrics)
+
+    # ------------------------------------------------------------------ one environment step
+    @torch.no_grad()
+    def collect(self) -> torch.Tensor:
+        """One step of every training environment; stores the rows; returns ``done[S, E]``."""
+        cfg, s = self.cfg, len(self.cfg.seeds)
+        n, e, a = self.ctx.n_agents, self.cfg.num_envs, self.ctx.action_dim
+        if self.step < cfg.warmup_steps:
+            act = torch.stack([2 * torch.rand(n, e, a, generator=g, device=self.device) - 1 for g in self.noise_gens])
+        else:
+            act = self.learner.agents.policy(self.obs, self.received)
+            if cfg.exploration_sigma > 0:
+                noise = torch.stack([torch.randn(n, e, a, generator=g, device=self.device) for g in self.noise_gens])
+                act = (act + cfg.exploration_sigma * noise).clamp(-1.0, 1.0)
+        msg, _ = self.learner.agents.send(self.obs, act, self.received, training=True)
+        next_obs, reward, term, trunc, final = self.envs.step(_to_env(act))
+        t = lambda x: x.transpose(1, 2)  # member-major [S,N,E,F] -> replay rows [S,E,N,F]
+        self.replay.add(obs_prev=t(self.obs_prev), act_prev=t(self.act_prev), msg_pp=t(self.msg_pp), first=self.first[:, 0],
+                        obs=t(self.obs), act=t(act), msg_prev=t(self.received), reward=reward, next_obs=final,
+                        done=term.to(reward.dtype).unsqueeze(-1))
+        self.episode_return += reward.mean(-1)
+        done = term | trunc
+        self.obs_prev, self.act_prev, self.msg_pp, self.received = self.obs, act, self.received, msg
+        self.obs = _to_members(next_obs)
+        self.first = torch.zeros_like(self.first)
+        if bool(done.any()):
+            d = done.view(s, 1, e, 1).to(self.obs.dtype)
+            keep = 1.0 - d
+            self.received, self.msg_pp, self.act_prev, self.obs_prev = self.received * keep, self.msg_pp * keep, self.act_prev * keep, self.obs_prev * keep
+            self.first = d
+            self.acc["return_sum"] += (self.episode_return * done).sum(-1).double().cpu()
+            self.acc["return_count"] += done.sum(-1).double().cpu()
+            self.episode_return = self.episode_return * (~done)
+        self.step += e
+        self.pending_updates += e / cfg.update_every
+        return done
+
+    def train_updates(self) -> None:
+        """The gradient steps owed for the episode(s) that just ended."""
+        cfg = self.cfg
+        k = int(self.pending_updates)
+        self.pending_updates -= k
+        if self.step <= cfg.warmup_steps or len(self.replay) < cfg.batch_size:
+            return
+        for _ in range(k):
+            out = self.learner.update(self.replay.sample(cfg.batch_size, self.sample_gens))
+            self.updates += 1
+            self._accumulate(out)
+
+    def _accumulate(self, out: dict) -> None:
+        self.acc["n"] += 1
+        for k in ("critic_loss", "actor_loss", "auxiliary_loss"):
+            if k in out:  # [S, N] per member -> per-seed mean over agents
+                self.acc[k] += out[k].mean(-1).double().cpu()
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> list[dict[str, Any]]:
+        """Train until ``total_steps``; evaluate, log and checkpoint on schedule. Returns the metrics rows."""
+        cfg = self.cfg
+        bar = None
+        if cfg.progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=cfg.total_steps, initial=self.step, unit="step", desc=f"{cfg.scheme} {cfg.env} x{len(cfg.seeds)}")
+        last_eval_return = math.nan
+        t0, steps0 = time.perf_counter(), self.step
+        while self.step < cfg.total_steps:
+            before = self.step
+            done = self.collect()
+            if bool(done.any()):
+                self.train_updates()
+            if bar is not None:
+                bar.update(self.step - before)
+            if self.step // cfg.eval_every > before // cfg.eval_every:
+                now = time.perf_counter()
+                self.wall_time += now - t0
+                rate = (self.step - steps0) * len(cfg.seeds) / max(now - t0, 1e-9)
+                last_eval_return = self._evaluate_and_log(rate)
+                if self.run_dir is not None:
+                    write_metrics(self.run_dir, self.metrics)
+                    if self.step // cfg.checkpoint_every > before // cfg.checkpoint_every or self.step >= cfg.total_steps:
+                        save_checkpoint(self.run_dir, self.state_dict())
+                t0, steps0 = time.perf_counter(), self.step
+                if bar is not None:
+                    bar.set_postfix(eval_return=f"{last_eval_return:.2f}", steps_per_s=f"{rate:.0f}")
+        if bar is not None:
+            bar.close()
+        if self.run_dir is not None:
+            save_checkpoint(self.run_dir, self.state_dict())
+        return self.metrics
+
+    def _evaluate_and_log(self, env_steps_per_s: float) -> float:
+        cfg = self.cfg
+        res = evaluate(self.learner, cfg.env, cfg.seeds, cfg.eval_episodes, cfg.eval_seed, self.device)
+        n, acc = self.acc["n"], self.acc
+        for i, seed in enumerate(cfg.seeds):
+            count = float(acc["return_count"][i])
+            self.metrics.append({
+                "step": self.step, "seed": seed, "scheme": cfg.scheme, "env": cfg.env,
+                "eval_return": float(res["return"][i]),
+                "train_return": float(acc["return_sum"][i]) / count if count else math.nan,
+                "critic_loss": float(acc["critic_loss"][i]) / n if n else math.nan,
+                "actor_loss": float(acc["actor_loss"][i]) / n if n else math.nan,
+                "auxiliary_loss": float(acc["auxiliary_loss"][i]) / n if n and self.learner.aux_optimizer is not None else math.nan,
+                "updates": self.updates, "env_steps_per_s": env_steps_per_s, "wall_time_s": self.wall_time,
+            })
+        self._reset_accumulators()
+        return float(res["return"].mean())
+
+
+def train(cfg: TrainConfig, run_dir: str | Path | None = None, *, resume: bool = False) -> Trainer:
+    """Build a :class:`Trainer`, run it to ``total_steps`` and return it."""
+    trainer = Trainer(cfg, run_dir, resume=resume)
+    trainer.run()
+    return trainer
