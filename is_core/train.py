@@ -317,3 +317,21 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, *, resume: bool =
     trainer = Trainer(cfg, run_dir, resume=resume)
     trainer.run()
     return trainer
+
+
+@torch.no_grad()
+def reference_returns(env_id: str, episodes: int = 10, eval_seed: int = 1_000_003, device="cpu") -> dict[str, float]:
+    """Evaluation return of uniform random actions and of the environment's scripted heuristic,
+    on the same evaluation episodes as :func:`evaluate` (reference lines for the figures)."""
+    out = {}
+    for name in ("random", "heuristic"):
+        env = envs.make(env_id, episodes, device=device)
+        obs = env.reset(seed=eval_seed)
+        act_gen = torch.Generator(device=device).manual_seed(eval_seed)
+        total = 0.0
+        for _ in range(env.episode_length):
+            act = env.random_actions(act_gen) if name == "random" else env.heuristic(obs)
+            obs, reward, *_ = env.step(act)
+            total += float(reward.mean())
+        out[name] = total
+    return out

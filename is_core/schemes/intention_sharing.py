@@ -101,6 +101,7 @@ class ImaginedTrajectoryModule(torch.nn.Module):
     @torch.no_grad()
     def rollout(self, obs: torch.Tensor, act: torch.Tensor, received: torch.Tensor, policy: Policy) -> torch.Tensor:
         """Stop-gradient imagined trajectory ``[S,N,B,H,O+A]`` (see :func:`imagine_trajectory`)."""
+        obs, act, received = obs.detach(), act.detach(), received.detach()
         return imagine_trajectory(obs, act, received, policy, self.action_predictor, self.observation_predictor,
                                   self.horizon)
 

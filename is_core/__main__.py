@@ -1,0 +1,101 @@
+"""Command line: ``python -m is_core train|evaluate ...``.
+
+Every :class:`~is_core.config.TrainConfig` field is an option (``--total-steps``,
+``--exploration-sigma``, ...); ``python -m is_core train --help`` lists them with their meaning
+and default. Values are converted and validated before anything runs.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+from .config import PRESETS, TrainConfig
+
+
+def _add_config_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("config fields (default: the preset's value)")
+    defaults = TrainConfig()
+    for f in dataclasses.fields(TrainConfig):
+        default = getattr(defaults, f.name)
+        shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
+        kw = {"nargs": "+"} if isinstance(default, tuple) else {}
+        g.add_argument("--" + f.name.replace("_", "-"), dest=f.name, default=None, metavar=f.name.upper(),
+                       help=f"{f.metadata['help']} (default {shown})", **kw)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m is_core", description="Train and evaluate Intention Sharing and its baselines.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    tr = sub.add_parser("train", help="train one scheme on one environment, all seeds stacked in one process",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    tr.add_argument("--out", required=True, type=Path, help="run folder to create (never overwritten), or to continue with --resume")
+    tr.add_argument("--preset", default="paper", choices=list(PRESETS), help="named settings the fields below override")
+    tr.add_argument("--steps", dest="steps_alias", default=None, help="alias of --total-steps")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    _add_config_options(tr)
+    ev = sub.add_parser("evaluate", help="evaluate the last checkpoint of a run folder")
+    ev.add_argument("run", type=Path, help="run folder")
+    ev.add_argument("--episodes", type=int, default=None, help="evaluation episodes (default: the run's eval_episodes)")
+    ev.add_argument("--eval-seed", type=int, default=None, help="evaluation seed (default: the run's eval_seed)")
+    return parser
+
+
+def _config_from_args(args: argparse.Namespace) -> TrainConfig:
+    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+    if args.steps_alias is not None:
+        values["total_steps"] = args.steps_alias
+    return TrainConfig.from_dict(values, base=PRESETS[args.preset]).resolve()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command == "train":
+        from .runs import load_config
+
+        try:
+            if args.resume:
+                if not (args.out / "config.json").exists():
+                    raise ValueError(f"--resume: {args.out} is not a run folder (no config.json)")
+                cfg = load_config(args.out).resolve()
+            else:
+                cfg = _config_from_args(args)
+                if (args.out / "config.json").exists():
+                    raise ValueError(f"run folder {args.out} already holds a run; use --resume to continue it or choose another --out")
+        except ValueError as e:
+            parser.error(str(e))
+        from .train import train
+
+        trainer = train(cfg, args.out, resume=args.resume)
+        last = [r for r in trainer.metrics if r["step"] == trainer.step]
+        print(json.dumps({"run": str(args.out), "step": trainer.step, "eval_return": {r["seed"]: r["eval_return"] for r in last}}))
+        return 0
+    if args.command == "evaluate":
+        import torch
+
+        from .maddpg import MADDPG
+        from .runs import load_checkpoint, load_config
+        from .schemes.base import SchemeContext
+        from .train import SeedEnvs, evaluate
+
+        try:
+            cfg = load_config(args.run).resolve()
+        except (FileNotFoundError, ValueError) as e:
+            parser.error(f"{args.run}: {e}")
+        env = SeedEnvs(cfg.env, cfg.seeds[:1], 1, "cpu").envs[0]
+        ctx = SchemeContext(seeds=tuple(cfg.seeds), n_agents=env.n_agents, obs_dim=env.obs_dim, action_dim=env.action_dim, config=cfg)
+        learner = MADDPG(ctx)
+        learner.load_state_dict(load_checkpoint(args.run)["learner"])
+        res = evaluate(learner, cfg.env, cfg.seeds, args.episodes or cfg.eval_episodes,
+                       cfg.eval_seed if args.eval_seed is None else args.eval_seed)
+        ret = res["return"].tolist()
+        print(json.dumps({"run": str(args.run), "eval_return": dict(zip(cfg.seeds, ret)), "mean": float(torch.tensor(ret).mean())}))
+        return 0
+    return 2  # pragma: no cover
+
+
+if __name__ == "__main__":
+    sys.exit(main())
