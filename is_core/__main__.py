@@ -76,19 +76,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "evaluate":
         import torch
 
-        from .maddpg import MADDPG
-        from .runs import load_checkpoint, load_config
-        from .schemes.base import SchemeContext
-        from .train import SeedEnvs, evaluate
+        from .train import evaluate, load_learner
 
         try:
-            cfg = load_config(args.run).resolve()
+            learner, cfg = load_learner(args.run)
         except (FileNotFoundError, ValueError) as e:
             parser.error(f"{args.run}: {e}")
-        env = SeedEnvs(cfg.env, cfg.seeds[:1], 1, "cpu").envs[0]
-        ctx = SchemeContext(seeds=tuple(cfg.seeds), n_agents=env.n_agents, obs_dim=env.obs_dim, action_dim=env.action_dim, config=cfg)
-        learner = MADDPG(ctx)
-        learner.load_state_dict(load_checkpoint(args.run)["learner"])
         res = evaluate(learner, cfg.env, cfg.seeds, args.episodes or cfg.eval_episodes,
                        cfg.eval_seed if args.eval_seed is None else args.eval_seed)
         ret = res["return"].tolist()

@@ -24,7 +24,7 @@ from . import envs
 from .config import TrainConfig
 from .maddpg import MADDPG
 from .replay import ReplayBuffer
-from .runs import load_checkpoint, save_checkpoint, write_config, write_metrics
+from .runs import atomic_write_bytes, load_checkpoint, load_config, save_checkpoint, write_config, write_metrics
 from .schemes.base import SchemeContext
 
 
@@ -291,6 +291,8 @@ class Trainer:
             bar.close()
         if self.run_dir is not None:
             save_checkpoint(self.run_dir, self.state_dict())
+            # the trained networks alone (small, kept with stored runs; the checkpoint holds the replay too)
+            atomic_write_bytes(self.run_dir / "weights.pt", lambda f: torch.save(self.learner.state_dict(), f))
         return self.metrics
 
     def _evaluate_and_log(self, env_steps_per_s: float) -> float:
@@ -335,3 +337,18 @@ def reference_returns(env_id: str, episodes: int = 10, eval_seed: int = 1_000_00
             total += float(reward.mean())
         out[name] = total
     return out
+
+
+def load_learner(run_dir: str | Path, device="cpu") -> tuple[MADDPG, TrainConfig]:
+    """The trained learner of a run folder (``weights.pt``, else the last ``checkpoint.pt``) and its config."""
+    run_dir = Path(run_dir)
+    cfg = load_config(run_dir).resolve()
+    env = envs.make(cfg.env, 1)
+    ctx = SchemeContext(seeds=tuple(cfg.seeds), n_agents=env.n_agents, obs_dim=env.obs_dim, action_dim=env.action_dim, config=cfg)
+    learner = MADDPG(ctx).to(device)
+    if (run_dir / "weights.pt").exists():
+        state = torch.load(run_dir / "weights.pt", map_location=device, weights_only=True)
+    else:
+        state = load_checkpoint(run_dir, map_location=device)["learner"]
+    learner.load_state_dict(state)
+    return learner, cfg

@@ -1,0 +1,218 @@
+"""Experiments of the paper as run folders: train what is missing, load what exists, summarise.
+
+The figure notebooks call :func:`ensure_runs` with the settings of a figure; every run is a
+folder under a results root named after its settings (:func:`run_name`), so a figure is
+re-drawn from files without re-running a simulation, and a run is trained only when its
+folder is missing or incomplete (an interrupted one resumes from its checkpoint).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .config import TrainConfig, preset
+from .runs import load_all_metrics, load_config, load_metrics
+
+#: the paper's names of the schemes, in the legend order of Fig. 3
+SCHEME_LABELS = {"maddpg": "MADDPG", "dial": "DIAL", "tarmac": "TarMAC", "comm_oa": "Comm-OA", "atoc": "ATOC",
+                 "is": "IS", "maddpg_p": "MADDPG-p"}
+#: the paper's colours (Fig. 3 caption: blue, green, red, purple, cyan, black; Fig. 6: orange)
+SCHEME_COLORS = {"MADDPG": "tab:blue", "DIAL": "tab:green", "TarMAC": "tab:red", "Comm-OA": "tab:purple",
+                 "ATOC": "tab:cyan", "IS": "black", "MADDPG-p": "tab:orange"}
+
+#: Table 1 of the paper: attention weight per imagined step k..k+4, PP N=3
+PAPER_TABLE1 = pd.DataFrame(
+    [[0.33, 0.18, 0.15, 0.14, 0.20], [0.32, 0.22, 0.17, 0.15, 0.14]],
+    index=["Fully observable PP (N=3)", "Partially observable PP (N=3)"],
+    columns=["k", "k+1", "k+2", "k+3", "k+4"],
+)
+
+
+def variant_label(scheme: str, horizon: int = 5, attention: bool = True) -> str:
+    """The legend label of a run: ``IS``, ``IS (H=3)``, ``IS (no attention)``, ``MADDPG``..."""
+    base = SCHEME_LABELS.get(scheme, scheme)
+    if scheme != "is":
+        return base
+    parts = []
+    if horizon != 5:
+        parts.append(f"H={horizon}")
+    if not attention:
+        parts.append("no attention")
+    return f"{base} ({', '.join(parts)})" if parts else base
+
+
+def run_name(cfg: TrainConfig) -> str:
+    """Folder name of a run: environment, scheme variant, budget and seeds."""
+    variant = cfg.scheme
+    if cfg.scheme in ("is", "maddpg_p"):
+        variant += f"-H{cfg.horizon}"
+    if cfg.scheme == "is" and not cfg.attention:
+        variant += "-noatt"
+    seeds = "-".join(map(str, cfg.seeds))
+    return f"{cfg.env}__{variant}__{cfg.total_steps}steps__seeds{seeds}"
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One run a figure needs."""
+
+    env: str
+    scheme: str
+    horizon: int = 5
+    attention: bool = True
+
+    def config(self, base: TrainConfig, seeds: Sequence[int], steps: int) -> TrainConfig:
+        return base.replace(env=self.env, scheme=self.scheme, horizon=self.horizon, attention=self.attention,
+                            seeds=tuple(seeds), total_steps=steps)
+
+
+def is_complete(run_dir: Path, cfg: TrainConfig) -> bool:
+    if not (run_dir / "metrics.csv").exists():
+        return False
+    df = load_metrics(run_dir)
+    return len(df) > 0 and int(df["step"].max()) >= cfg.total_steps
+
+
+def ensure_runs(requests: Iterable[RunRequest], root: str | Path, *, seeds: Sequence[int], steps: int,
+                base: TrainConfig | None = None, train_missing: bool = True, progress: bool = False) -> pd.DataFrame:
+    """Make sure every requested run exists under ``root`` and return their metrics together.
+
+    A complete run folder is loaded; an incomplete one is resumed; a missing one is trained when
+    ``train_missing`` (else skipped, and the returned frame lacks it). The frame has the columns
+    of :data:`is_core.runs.METRIC_COLUMNS` plus ``run``, ``horizon``, ``attention``, ``label``
+    and ``source`` ("loaded" or "trained").
+    """
+    from .train import train
+
+    base = base or preset("paper")
+    root = Path(root)
+    frames = []
+    for req in requests:
+        cfg = req.config(base, seeds, steps).replace(progress=progress)
+        run_dir = root / run_name(cfg)
+        source = "loaded"
+        if not is_complete(run_dir, cfg):
+            if not train_missing:
+                continue
+            resume = (run_dir / "checkpoint.pt").exists()
+            train(cfg, run_dir, resume=resume)
+            source = "trained"
+        df = load_metrics(run_dir)
+        stored = load_config(run_dir)
+        df["run"], df["horizon"], df["attention"] = run_dir.name, stored.horizon, stored.attention
+        df["label"] = variant_label(stored.scheme, stored.horizon, stored.attention)
+        df["source"] = source
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def _t975(dof: int) -> float:
+    """97.5% quantile of Student's t with ``dof`` degrees of freedom (table, then normal)."""
+    table = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228,
+             11: 2.201, 12: 2.179, 13: 2.160, 14: 2.145, 15: 2.131, 16: 2.120, 17: 2.110, 18: 2.101, 19: 2.093,
+             20: 2.086, 25: 2.060, 30: 2.042, 40: 2.021, 60: 2.000, 120: 1.980}
+    if dof in table:
+        return table[dof]
+    keys = sorted(table)
+    for lo, hi in zip(keys[:-1], keys[1:]):
+        if lo < dof < hi:
+            return table[lo] + (table[hi] - table[lo]) * (dof - lo) / (hi - lo)
+    return 1.960
+
+
+def mean_ci95(values: Sequence[float]) -> tuple[float, float, float]:
+    """Mean and the two-sided 95% Student-t interval ``(mean, low, high)`` over seeds."""
+    x = np.asarray([v for v in values if not math.isnan(v)], dtype=float)
+    if len(x) == 0:
+        return math.nan, math.nan, math.nan
+    m = float(x.mean())
+    if len(x) == 1:
+        return m, math.nan, math.nan
+    half = _t975(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
+    return m, m - half, m + half
+
+
+def learning_curves(df: pd.DataFrame, value: str = "eval_return", by: Sequence[str] = ("env", "label")) -> pd.DataFrame:
+    """Mean and 95% interval over seeds of ``value`` per step: columns ``by + [step, mean, low, high, n_seeds]``."""
+    rows = []
+    for keys, g in df.groupby(list(by) + ["step"], sort=True):
+        m, lo, hi = mean_ci95(g[value].tolist())
+        rows.append({**dict(zip(list(by) + ["step"], keys)), "mean": m, "low": lo, "high": hi, "n_seeds": g["seed"].nunique()})
+    return pd.DataFrame(rows)
+
+
+def final_performance(df: pd.DataFrame, value: str = "eval_return", last: int = 1, by: Sequence[str] = ("env", "label")) -> pd.DataFrame:
+    """Per seed, the mean of ``value`` over the last ``last`` evaluations; then mean and 95% interval over seeds."""
+    rows = []
+    for keys, g in df.groupby(list(by)):
+        steps = sorted(g["step"].unique())[-last:]
+        per_seed = g[g["step"].isin(steps)].groupby("seed")[value].mean()
+        m, lo, hi = mean_ci95(per_seed.tolist())
+        rows.append({**dict(zip(by, keys if isinstance(keys, tuple) else (keys,))), "mean": m, "low": lo, "high": hi,
+                     "n_seeds": len(per_seed), "steps": int(max(steps))})
+    return pd.DataFrame(rows)
+
+
+def attention_by_step(attention) -> np.ndarray:
+    """Average attention weight per imagined step over every agent, time step and episode.
+
+    ``attention`` is IS's per-step extra ``[T, S, N, E, H]`` (from ``evaluate(record=True)``);
+    returns ``[H]`` (sums to 1), the quantity of the paper's Table 1.
+    """
+    a = np.asarray(attention, dtype=float)
+    return a.reshape(-1, a.shape[-1]).mean(axis=0)
+
+
+def project_root() -> Path:
+    """The checkout's root (where ``_toc.yml`` is), else the current folder."""
+    here = Path(__file__).resolve().parent.parent
+    return here if (here / "_toc.yml").exists() or (here / "pyproject.toml").exists() else Path.cwd()
+
+
+def resolve_results(path: str | Path) -> Path:
+    """A results root; a relative path is taken from the project root (so notebooks run from anywhere)."""
+    p = Path(path)
+    return p if p.is_absolute() else project_root() / p
+
+
+def describe_runs(df: pd.DataFrame) -> str:
+    """One sentence for a caption: how many steps and seeds the runs hold and whether they were loaded or trained."""
+    if df.empty:
+        return "No runs."
+    parts = []
+    for (env, label), g in df.groupby(["env", "label"], sort=False):
+        parts.append(f"{label} on {env}: {g['seed'].nunique()} seeds, {int(g['step'].max()):,} steps, {g['source'].iloc[0]}")
+    return "; ".join(parts) + "."
+
+
+def imagination_error(record: dict, n_agents: int) -> np.ndarray:
+    """How far agents' imagined positions are from where every agent really was (PP).
+
+    For each time ``t`` and imagined step ``k >= 1``: the distance between agent ``i``'s imagined
+    position of agent ``j`` at ``t + k`` and ``j``'s true position at ``t + k``, averaged over
+    ``i``, ``j``, seeds and episodes. Returns ``[T - H + 1, H - 1]`` (times whose future is in the episode).
+    The paper (section 5.3) expects it to shrink as the episode goes on.
+    """
+    obs = np.asarray(record["obs"])            # [T+1, S, E, N, O]
+    traj = np.asarray(record["trajectory"])    # [T, S, N, E, H, O+A]
+    t_len, h = traj.shape[0], traj.shape[4]
+    true_pos = obs[:, :, :, 0, : 2 * n_agents].reshape(obs.shape[0], obs.shape[1], obs.shape[2], n_agents, 2)
+    out = np.zeros((t_len - h + 1, h - 1))
+    for t in range(t_len - h + 1):
+        for k in range(1, h):
+            imagined = traj[t, :, :, :, k, : 2 * n_agents].reshape(traj.shape[1], n_agents, traj.shape[3], n_agents, 2)
+            truth = true_pos[t + k][:, None]                                    # [S, 1, E, N, 2]
+            out[t, k - 1] = np.linalg.norm(imagined - truth, axis=-1).mean()
+    return out
+
+
+def attention_table(weights: dict[str, np.ndarray]) -> pd.DataFrame:
+    """Table 1's layout: one row per setting, columns k, k+1, ... (our averaged weights)."""
+    rows = {name: list(w) for name, w in weights.items()}
+    h = len(next(iter(rows.values())))
+    return pd.DataFrame.from_dict(rows, orient="index", columns=["k"] + [f"k+{j}" for j in range(1, h)])

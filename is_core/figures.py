@@ -1,0 +1,127 @@
+"""Figures and tables of the paper, drawn from run files and recorded episodes (matplotlib)."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from .config import ATTENTION_DIM, MESSAGE_DIM, PRESETS, TrainConfig
+from .experiments import SCHEME_COLORS
+
+AGENT_COLORS = ["tab:red", "tab:green", "tab:blue", "tab:orange", "tab:purple"]
+
+
+def plot_learning_curves(curves: pd.DataFrame, envs: Sequence[str], labels: Sequence[str] | None = None,
+                         references: dict[str, dict[str, float]] | None = None, titles: dict[str, str] | None = None,
+                         ncols: int = 3, value_name: str = "evaluation return"):
+    """One panel per environment: mean over seeds with its 95% band, per scheme label.
+
+    ``curves`` comes from :func:`is_core.experiments.learning_curves`; ``references`` maps an
+    environment to reference returns (``{"random": x, "heuristic": y}``) drawn as dashed lines.
+    """
+    import matplotlib.pyplot as plt
+
+    envs = list(envs)
+    ncols = min(ncols, len(envs))
+    nrows = -(-len(envs) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows), squeeze=False)
+    labels = list(labels) if labels is not None else list(dict.fromkeys(curves["label"]))
+    for k, env in enumerate(envs):
+        ax = axes[k // ncols][k % ncols]
+        sub = curves[curves["env"] == env]
+        for label in labels:
+            c = sub[sub["label"] == label].sort_values("step")
+            if c.empty:
+                continue
+            color = SCHEME_COLORS.get(label)
+            ax.plot(c["step"], c["mean"], label=f"{label} (n={int(c['n_seeds'].max())})", color=color, lw=1.6)
+            if c["low"].notna().any():
+                ax.fill_between(c["step"], c["low"], c["high"], color=color, alpha=0.15, lw=0)
+        for name, val in (references or {}).get(env, {}).items():
+            ax.axhline(val, ls="--", lw=0.9, color="gray" if name == "random" else "silver", label=name)
+        ax.set_title((titles or {}).get(env, env))
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(value_name)
+        ax.grid(alpha=0.3)
+    for k in range(len(envs), nrows * ncols):
+        axes[k // ncols][k % ncols].axis("off")
+    handles, names = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=min(len(names), 5), frameon=False, bbox_to_anchor=(0.5, -0.02))
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    return fig
+
+
+def pp_positions(obs_vector: np.ndarray, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
+    """Predators ``[N, 2]`` and prey ``[9, 2]`` of one PP observation (removed prey read (0, 0))."""
+    predators = obs_vector[: 2 * n_agents].reshape(n_agents, 2)
+    prey = obs_vector[2 * n_agents: 2 * n_agents + 18].reshape(9, 2)
+    return predators, prey
+
+
+def plot_imagined_trajectories(record: dict, n_agents: int, times: Sequence[int], seed_index: int = 0, episode: int = 0):
+    """Fig. 5: row ``i`` shows agent ``i``'s imagined trajectory of *every* agent at the chosen times.
+
+    ``record`` is ``evaluate(..., record=True)`` of an IS learner on PP: ``obs[T+1,S,E,N,O]``,
+    ``trajectory[T,S,N,E,H,O+A]``, ``attention[T,S,N,E,H]``. Squares: prey; crosses: true positions
+    at ``t``; circles: imagined positions at ``t+1..t+H-1``, their opacity proportional to the
+    attention weight of that imagined step (the true step ``t`` is the cross; its weight is printed).
+    """
+    import matplotlib.pyplot as plt
+
+    obs = np.asarray(record["obs"])[:, seed_index, episode]                  # [T+1, N, O]
+    traj = np.asarray(record["trajectory"])[:, seed_index, :, episode]       # [T, N, H, O+A]
+    att = np.asarray(record["attention"])[:, seed_index, :, episode]         # [T, N, H]
+    h = traj.shape[2]
+    fig, axes = plt.subplots(n_agents, len(times), figsize=(2.6 * len(times), 2.6 * n_agents), squeeze=False)
+    for row in range(n_agents):
+        for col, t in enumerate(times):
+            ax = axes[row][col]
+            predators, prey = pp_positions(obs[t, row], n_agents)
+            alive = np.abs(prey).sum(-1) > 0
+            ax.scatter(prey[alive, 0], prey[alive, 1], marker="s", c="black", s=30)
+            w = att[t, row]
+            for j in range(n_agents):
+                ax.scatter(*predators[j], marker="x", c=AGENT_COLORS[j], s=60, zorder=3)
+                future, _ = zip(*[pp_positions(traj[t, row, k], n_agents) for k in range(1, h)]) if h > 1 else ((), ())
+                for k, pos in enumerate(future, start=1):
+                    alpha = float(np.clip(w[k] / max(w.max(), 1e-9), 0.08, 1.0))
+                    ax.scatter(*pos[j], marker="o", s=40, color=AGENT_COLORS[j], alpha=alpha, edgecolors="none")
+            ax.set_xlim(-0.05, 1.05)
+            ax.set_ylim(-0.05, 1.05)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"t={t}  " + " ".join(f"{x:.2f}" for x in w), fontsize=7)
+            if col == 0:
+                ax.set_ylabel(f"agent {row + 1}'s imagination", color=AGENT_COLORS[row])
+    fig.tight_layout()
+    return fig
+
+
+def table2(envs: Sequence[str] = ("PP", "CN", "TJ"), schemes: Sequence[str] = ("maddpg", "tarmac", "dial", "atoc", "is"),
+           cfg: TrainConfig | None = None) -> pd.DataFrame:
+    """The paper's Table 2 rendered from the ``paper`` preset (never retyped)."""
+    cfg = cfg or PRESETS["paper"]
+    uses_message = {"maddpg": False}
+    uses_attention = {"tarmac": True, "atoc": True, "is": True}
+    rows = {
+        "Replay buffer size": lambda s: f"{cfg.buffer_size:,}",
+        "Discount factor": lambda s: cfg.gamma,
+        "Mini-batch size": lambda s: cfg.batch_size,
+        "Optimizer": lambda s: "Adam",
+        "Learning rate (actor / critic)": lambda s: f"{cfg.actor_lr:g} / {cfg.critic_lr:g}",
+        "Number of hidden layers (all networks)": lambda s: len(cfg.hidden),
+        "Number of hidden units per layer": lambda s: cfg.hidden[0],
+        "Activation function for hidden layer": lambda s: "ReLU",
+    }
+    table = {name: {s: fn(s) for s in schemes} for name, fn in rows.items()}
+    for fam in envs:
+        table[f"Message dimension on {fam}"] = {s: (MESSAGE_DIM[fam] if uses_message.get(s, True) else "-") for s in schemes}
+    for fam in envs:
+        table[f"Attention dimension on {fam}"] = {s: (ATTENTION_DIM[fam] if uses_attention.get(s, False) else "-") for s in schemes}
+    table["Imagined trajectory length H"] = {s: (cfg.horizon if s == "is" else "-") for s in schemes}
+    from .experiments import SCHEME_LABELS
+
+    df = pd.DataFrame(table).T
+    df.columns = [SCHEME_LABELS.get(s, s) for s in schemes]
+    return df
