@@ -24,6 +24,6 @@ def scheme_class(name: str) -> type:
     return _SCHEMES[name]
 
 
-from . import maddpg, intention_sharing  # noqa: E402,F401  (registration)
+from . import maddpg, intention_sharing, dial, tarmac, comm_oa, atoc, maddpg_p  # noqa: E402,F401  (registration)
 
 __all__ = ["Scheme", "SchemeContext", "register_scheme", "registered_schemes", "scheme_class"]

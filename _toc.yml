@@ -1,0 +1,31 @@
+# Order of the book's pages. book/executed/* are written by `python -m is_core.book`.
+format: jb-book
+root: book/intro
+parts:
+  - caption: Methods
+    numbered: true
+    chapters:
+      - file: book/system_model
+      - file: book/intention_sharing
+      - file: book/maddpg_training
+      - file: book/baselines
+      - file: book/environments
+        sections:
+          - file: book/executed/environments
+  - caption: Experiments
+    numbered: true
+    chapters:
+      - file: book/experiments/fig3
+      - file: book/experiments/fig4
+      - file: book/experiments/fig5
+      - file: book/experiments/table1
+      - file: book/experiments/fig6
+      - file: book/experiments/table2
+  - caption: Assessment
+    numbered: true
+    chapters:
+      - file: book/reproduction
+      - file: book/differences
+      - file: book/performance
+      - file: book/rerun
+      - file: book/references
