@@ -183,8 +183,13 @@ def test_tarmac_weights_sum_to_one_and_follow_the_receivers_query():
     alpha2 = extras2["attention"]
     assert (alpha2[:, 1] - alpha[:, 1]).abs().max() > 1e-4
     torch.testing.assert_close(alpha2[:, [0, 2]], alpha[:, [0, 2]])
-    # and the senders' messages do not depend on the receivers' current observations
+    # a sender's message [k_i ; v_i] depends on its own observation only (not on what it received)
     torch.testing.assert_close(learner.agents.send(obs_prev, act_prev, m_prev, training=False)[0], m_prev)
+    obs_prev2 = obs_prev.clone()
+    obs_prev2[:, 0] += 0.3
+    m_prev2, _ = learner.agents.send(obs_prev2, act_prev, m_prev, training=True)
+    assert (m_prev2[:, 0] - m_prev[:, 0]).abs().max() > 1e-4
+    torch.testing.assert_close(m_prev2[:, 1:], m_prev[:, 1:])
 
 
 # ----------------------------------------------------------------------------- Comm-OA

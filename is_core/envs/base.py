@@ -44,7 +44,7 @@ class BatchedEnv:
     """Base class of the batched environments. Subclasses implement the task.
 
     Subclasses set ``n_agents``, ``obs_dim``, ``action_dim``, ``episode_length`` in their
-    ``__init__`` (before calling :meth:`_init_common`) and implement :meth:`_reset_envs`,
+    ``__init__`` and implement :meth:`_reset_envs`,
     :meth:`_step`, :meth:`_observe`, :meth:`_state_tensors` / :meth:`_load_state_tensors`
     and :meth:`heuristic`. Their ``__init__(self, num_envs, device, dtype, seed, **settings)``
     validates the settings (``ValueError`` naming the setting and what is allowed), stores them
@@ -118,13 +118,13 @@ class BatchedEnv:
             raise ValueError(f"actions must be a torch.Tensor of shape {shape}, got {type(actions).__name__}")
         if tuple(actions.shape) != shape:
             raise ValueError(f"actions must have shape [B, N, A] = {list(shape)}, got {list(actions.shape)}")
-        if not actions.is_floating_point():
+        if actions.dtype not in (torch.float32, torch.float64):
             raise ValueError(f"actions must be a floating-point tensor (float32 or float64), got {actions.dtype}")
         if actions.device != self.device:
             raise ValueError(f"actions are on {actions.device} but the environment is on {self.device}; move them with .to({str(self.device)!r})")
         if not bool(torch.isfinite(actions).all()):
             raise ValueError("actions contain NaN or infinite values; allowed: finite values, clipped to [-1, 1]")
-        return actions.to(self.dtype).clamp(-1.0, 1.0)
+        return actions.to(self.dtype).clamp(-1.0, 1.0).contiguous()
 
     def get_state(self) -> dict[str, torch.Tensor]:
         """Every tensor of the state, the generator's state included (copies)."""
@@ -134,13 +134,19 @@ class BatchedEnv:
         return state
 
     def set_state(self, state: dict[str, torch.Tensor]) -> None:
-        """Restore a state produced by :meth:`get_state` (or built by hand for tests)."""
+        """Restore a state produced by :meth:`get_state`, or a partial one built by hand for tests
+        (the tensors it does not name keep their values). Change the state only through here:
+        environments may cache values derived from it."""
         state = dict(state)
         if "generator" in state:
             self.generator.set_state(state.pop("generator"))
         if "t" in state:
             self.t.copy_(state.pop("t").to(self.device))
         self._load_state_tensors({k: v.to(self.device) for k, v in state.items()})
+
+    def observe(self) -> torch.Tensor:
+        """The current observation ``[B, N, O]`` (e.g. after :meth:`set_state`), without stepping."""
+        return self._observe()
 
     def observation_space(self, agent: int = 0):
         """Gymnasium ``Box`` of one agent's observation."""
