@@ -41,7 +41,7 @@ class TrainConfig:
     # ---- budget and schedule (authors' code)
     total_steps: int = _f(3_010_000, "environment steps per seed (paper: 301 x 10,000)")
     num_envs: int = _f(1, "training environments per seed stepped together (the authors' code uses 1)")
-    warmup_steps: int = _f(10_000, "steps per seed with uniform random actions before learning starts")
+    warmup_steps: int = _f(10_000, "steps per seed with uniform random actions before the policy acts (updates run from the first full batch on, as in the code)")
     update_every: int = _f(4, "environment steps per gradient step; the steps are done at episode ends")
     eval_every: int = _f(10_000, "evaluate every this many steps per seed")
     eval_episodes: int = _f(10, "evaluation episodes (no exploration noise, fixed evaluation seeds)")

@@ -4,7 +4,8 @@ All seeds of a run train together: their networks are stacked members (:mod:`is_
 each seed has its own environments, replay rows, exploration noise and minibatch draws
 (independent random streams), and the update is one batched computation for all of them.
 
-Schedule (authors' code): ``warmup_steps`` of uniform random actions, then Gaussian noise
+Schedule (authors' code): ``warmup_steps`` of uniform random actions (the updates already
+run then, as soon as the replay holds a batch), then Gaussian noise
 ``exploration_sigma`` on the tanh actions, clipped to ``[-1, 1]``; at the end of every
 episode, one gradient step per ``update_every`` environment steps of that episode; every
 ``eval_every`` steps an evaluation on separate environments (no noise, the same
@@ -244,8 +245,8 @@ class Trainer:
         cfg = self.cfg
         k = int(self.pending_updates)
         self.pending_updates -= k
-        if self.step <= cfg.warmup_steps or len(self.replay) < cfg.batch_size:
-            return
+        if len(self.replay) < cfg.batch_size:
+            return  # as in the authors' code, updates run during the warm-up too, once a batch is stored
         for _ in range(k):
             out = self.learner.update(self.replay.sample(cfg.batch_size, self.sample_gens))
             self.updates += 1
