@@ -110,6 +110,9 @@ class TrainConfig:
         if self.scheme not in schemes.registered_schemes():
             raise ValueError(f"scheme: unknown scheme {self.scheme!r}; allowed: {', '.join(schemes.registered_schemes())}")
         family = self.env.split("-")[0]
+        for name, table in (("message_dim", MESSAGE_DIM), ("attention_dim", ATTENTION_DIM)):
+            if getattr(self, name) is None and family not in table:
+                raise ValueError(f"{name}: None means Table 2's value, but {self.env!r} is not a paper environment; give {name} explicitly")
         cfg = dataclasses.replace(
             self,
             message_dim=self.message_dim if self.message_dim is not None else MESSAGE_DIM[family],
@@ -193,6 +196,9 @@ def _convert(name: str, value: Any, hint: Any) -> Any:
 #: the paper's settings (Table 2 + the authors' code), and small ones for tests and CI
 PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
+    # The paper's settings with a denser evaluation (every 2,500 steps) for the short runs
+    # stored with the book (book/results); everything else is the paper's.
+    "book": TrainConfig(eval_every=2_500, checkpoint_every=10_000, progress=False, threads=1),
     # A configuration that shrinks the paper's budget so every scheme x environment runs for
     # real in seconds (tests, the ci book profile). Network sizes stay the paper's.
     "tiny": TrainConfig(total_steps=2_000, warmup_steps=500, eval_every=1_000, checkpoint_every=1_000,
