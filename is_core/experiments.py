@@ -216,3 +216,30 @@ def attention_table(weights: dict[str, np.ndarray]) -> pd.DataFrame:
     rows = {name: list(w) for name, w in weights.items()}
     h = len(next(iter(rows.values())))
     return pd.DataFrame.from_dict(rows, orient="index", columns=["k"] + [f"k+{j}" for j in range(1, h)])
+
+
+def load_results(root: str | Path) -> pd.DataFrame:
+    """Metrics of every run folder below ``root`` with their ``label`` and ``source`` = "loaded"."""
+    df = load_all_metrics(resolve_results(root))
+    if df.empty:
+        return df.assign(label=pd.Series(dtype=str), source=pd.Series(dtype=str))
+    df["label"] = [variant_label(s, h, a) for s, h, a in zip(df["scheme"], df["horizon"], df["attention"])]
+    df["source"] = "loaded"
+    return df
+
+
+TABLE1_NAMES = {"PP-N3-v0": "Fully observable PP (N=3)", "PP-N3-PO-v0": "Partially observable PP (N=3)"}
+
+
+def table1_weights(root: str | Path, df: pd.DataFrame, episodes: int = 10) -> pd.DataFrame:
+    """Our Table 1: the averaged attention weights of the IS runs in ``df`` (one row per environment)."""
+    from .train import evaluate, load_learner
+
+    root = resolve_results(root)
+    weights = {}
+    runs = df[df["label"] == "IS"].groupby("env")["run"].first()
+    for env, run in runs.items():
+        learner, cfg = load_learner(root / run)
+        record = evaluate(learner, env, cfg.seeds, episodes, cfg.eval_seed, record=True)
+        weights[TABLE1_NAMES.get(env, env)] = attention_by_step(record["attention"])
+    return attention_table(weights) if weights else pd.DataFrame()

@@ -146,19 +146,21 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ learning
-LEARN = dict(env="PP-N2-v0", seeds=(0, 1), total_steps=12_000, warmup_steps=2_000, eval_every=4_000,
-             checkpoint_every=4_000, buffer_size=50_000, batch_size=64, eval_episodes=10)
+import sanity_env  # noqa: E402,F401  (registers Reach-v0)
+
+LEARN = dict(env="Reach-v0", message_dim=5, attention_dim=5, seeds=(0, 1), total_steps=6_000, warmup_steps=1_000,
+             update_every=1, eval_every=2_000, checkpoint_every=2_000, buffer_size=20_000, batch_size=64,
+             eval_episodes=10, hidden=(64, 64), predictor_hidden=(64, 64), action_predictor_hidden=(64, 64))
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["maddpg", "is"])
 def test_learning_beats_random_actions(scheme):
-    ref = reference_returns("PP-N2-v0", episodes=10, eval_seed=LEARN_EVAL_SEED)
-    trainer = train(preset("tiny", scheme=scheme, eval_seed=LEARN_EVAL_SEED, **LEARN))
+    """End to end through the real trainer: every seed closes most of the gap from random to the heuristic."""
+    cfg = preset("paper", scheme=scheme, **LEARN)
+    ref = reference_returns("Reach-v0", episodes=10, eval_seed=cfg.eval_seed)
+    trainer = train(cfg)
     last = pd.DataFrame(trainer.metrics).query("step == @trainer.step")["eval_return"]
-    # every seed, not only the mean, clearly beats uniform random actions
-    assert last.min() > ref["random"] + LEARN_MARGIN, (last.tolist(), ref)
-
-
-LEARN_EVAL_SEED = 1_000_003
-LEARN_MARGIN = 2.0
+    gap = ref["heuristic"] - ref["random"]
+    assert gap > 10
+    # every seed, not only the mean, closes at least half of the gap between random and scripted
+    assert last.min() > ref["random"] + 0.5 * gap, (last.tolist(), ref)
