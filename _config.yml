@@ -4,7 +4,7 @@
 # renders the stored outputs.
 title: "Intention Sharing, reproduced"
 author: "The is_core team"
-copyright: "2025"
+copyright: "2026"
 logo: ""
 only_build_toc_files: true
 

@@ -7,6 +7,8 @@ parts:
     chapters:
       - file: book/system_model
       - file: book/intention_sharing
+        sections:
+          - file: book/executed/method
       - file: book/maddpg_training
       - file: book/baselines
       - file: book/environments
@@ -16,11 +18,23 @@ parts:
     numbered: true
     chapters:
       - file: book/experiments/fig3
+        sections:
+          - file: book/executed/fig3
       - file: book/experiments/fig4
+        sections:
+          - file: book/executed/fig4
       - file: book/experiments/fig5
+        sections:
+          - file: book/executed/fig5
       - file: book/experiments/table1
+        sections:
+          - file: book/executed/table1
       - file: book/experiments/fig6
+        sections:
+          - file: book/executed/fig6
       - file: book/experiments/table2
+        sections:
+          - file: book/executed/table2
   - caption: Assessment
     numbered: true
     chapters:

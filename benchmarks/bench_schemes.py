@@ -13,6 +13,7 @@ less so).
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
@@ -65,7 +66,8 @@ def main(argv=None) -> None:
     schemes = args.schemes or registered_schemes()
     if "maddpg" not in schemes:
         schemes = ["maddpg", *schemes]
-    variants = {"is": [("is", {}), ("is H=3", {"horizon": 3}), ("is H=7", {"horizon": 7}), ("is no attention", {"attention": False})]}
+    variants = {"is": [("is", {}), ("is H=3", {"horizon": 3}), ("is H=7", {"horizon": 7}),
+                       ("is no attention", {"attention": False})]}
     rows = []
     for s in schemes:
         for label, overrides in variants.get(s, [(s, {})]):
@@ -75,8 +77,10 @@ def main(argv=None) -> None:
     base = next(r["rate"] for r in rows if r["scheme"] == "maddpg")
     cpu_base = next(r["cpu_rate"] for r in rows if r["scheme"] == "maddpg")
     print(f"{args.env}, S = 1, batch {args.batch}, {args.updates} updates x {args.repeats} repeats (median), "
-          f"device {args.device}, {args.threads} thread(s), torch {torch.__version__}, {platform.processor() or platform.machine()}\n")
-    print("| scheme | updates/s (wall) | range | vs MADDPG | updates per CPU s | vs MADDPG | message dim | policy extra input | scheme parameters |")
+          f"device {args.device}, {args.threads} thread(s), torch {torch.__version__}, "
+          f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}\n")
+    print("| scheme | updates/s (wall) | range | vs MADDPG | updates per CPU s | vs MADDPG | message dim "
+          "| policy extra input | scheme parameters |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
         lo, hi = r["spread"]

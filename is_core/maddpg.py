@@ -22,6 +22,12 @@ from .schemes import scheme_class
 from .schemes.base import SchemeContext, all_agents
 
 
+#: Options of every Adam of the learner. ``foreach=True`` (a few multi-tensor kernels instead of
+#: a loop over the parameters) gives bitwise the same steps as torch's default CPU loop;
+#: ``{"fused": True}`` is faster still but rounds differently (about 1 ulp).
+ADAM_OPTIONS: dict = {"foreach": True}
+
+
 # ----------------------------------------------------------------------------- losses
 def td_target(reward: torch.Tensor, done: torch.Tensor, next_q: torch.Tensor, gamma: float) -> torch.Tensor:
     """``y = r + gamma * (1 - done) * Q'(x', a')``; ``done`` is 1 only at a true terminal state."""
@@ -119,10 +125,11 @@ class MADDPG(nn.Module):
         self.target_agents = copy.deepcopy(self.agents).requires_grad_(False)
         self.target_critics = copy.deepcopy(self.critics).requires_grad_(False)
         scheme = self.agents.scheme
-        self.actor_optimizer = torch.optim.Adam(list(self.agents.actor.parameters()) + scheme.actor_parameters(), lr=cfg.actor_lr)
-        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=cfg.critic_lr)
+        adam = dict(ADAM_OPTIONS)
+        self.actor_optimizer = torch.optim.Adam(list(self.agents.actor.parameters()) + scheme.actor_parameters(), lr=cfg.actor_lr, **adam)
+        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=cfg.critic_lr, **adam)
         aux = scheme.auxiliary_parameters()
-        self.aux_optimizer = torch.optim.Adam(aux, lr=cfg.predictor_lr) if aux else None
+        self.aux_optimizer = torch.optim.Adam(aux, lr=cfg.predictor_lr, **adam) if aux else None
         self._online = [p for p in list(self.agents.parameters()) + list(self.critics.parameters())]
         self._target = [p for p in list(self.target_agents.parameters()) + list(self.target_critics.parameters())]
 

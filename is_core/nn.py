@@ -47,14 +47,8 @@ class StackedLinear(nn.Module):
                     self.bias[s].copy_((2 * b - 1) * bound)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``x[S, N or 1, B, in] -> [S, N, B, out]``."""
-        if self.bias is not None:
-            if x.shape[1] == self.n_agents:
-                s, n, b, f = x.shape
-                out = torch.baddbmm(self.bias.reshape(s * n, 1, -1), x.reshape(s * n, b, f), self.weight.reshape(s * n, f, -1))
-                return out.reshape(s, n, b, -1)
-            return torch.matmul(x, self.weight) + self.bias
-        return torch.matmul(x, self.weight)
+        """``x[S, N or 1, B, in] -> [S, N, B, out]`` (more batch axes after ``B`` are allowed)."""
+        return stacked_linear(x, self.weight, self.bias)
 
     def extra_repr(self) -> str:
         return f"members=[{self.n_seeds}, {self.n_agents}], in={self.in_features}, out={self.out_features}, bias={self.bias is not None}"
@@ -83,13 +77,58 @@ class StackedMLP(nn.Module):
         for layer in self.layers:
             layer.reset_parameters(generators)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, detach_weights: bool = False) -> torch.Tensor:
+        """``x[S, N or 1, B, in] -> [S, N, B, out]``.
+
+        ``detach_weights=True`` uses the weights as constants: the output still carries the
+        gradient to ``x``, but no gradient reaches the weights (how the actor loss uses the critic).
+        """
+        s, m, f = x.shape[0], x.shape[1], x.shape[-1]
+        n = self.layers[0].n_agents
+        batch_shape = x.shape[2:-1]
+        # [S*N, rows, in]: one batched matmul per layer; a shared input is copied to every member
+        h = (x if m == n else x.expand(s, n, *x.shape[2:])).reshape(s * n, -1, f)
         last = len(self.layers) - 1
         for k, layer in enumerate(self.layers):
-            x = layer(x)
+            w, b = layer.weight, layer.bias
+            if detach_weights:
+                w, b = w.detach(), (b.detach() if b is not None else None)
+            h = _members_matmul(h, w, b)
             if k < last:
-                x = torch.relu(x)
-        return x if self._out is None else self._out(x)
+                h = torch.relu_(h) if _can_relu_inplace(h) else torch.relu(h)
+        if self._out is not None:
+            h = self._out(h)
+        return h.reshape(s, n, *batch_shape, h.shape[-1])
+
+
+#: layers with at most this many outputs multiply as ``(W^T x^T)^T``: MKL's batched GEMM is
+#: several times slower on a right operand a few columns wide than on a left operand a few rows high
+SKINNY_OUT = 8
+
+
+def _members_matmul(h: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+    """``h[S*N, rows, in] @ W[S*N, in, out] + b`` for every member, as one batched GEMM."""
+    g, fi, fo = h.shape[0], weight.shape[-2], weight.shape[-1]
+    w = weight.reshape(g, fi, fo)
+    if fo <= SKINNY_OUT:  # out^T = W^T h^T: the skinny operand on the left
+        wt, ht = w.transpose(1, 2), h.transpose(1, 2)
+        out = torch.baddbmm(bias.reshape(g, fo, 1), wt, ht) if bias is not None else torch.bmm(wt, ht)
+        return out.transpose(1, 2).contiguous()
+    return torch.baddbmm(bias.reshape(g, 1, fo), h, w) if bias is not None else torch.bmm(h, w)
+
+
+def _can_relu_inplace(h: torch.Tensor) -> bool:
+    """In place is safe on a fresh GEMM output (its backward needs only the GEMM's inputs)."""
+    return h._base is None and not (h.requires_grad and h.grad_fn is None)
+
+
+def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+    """:class:`StackedLinear`'s product: ``x[S, N or 1, *B, in]``, ``weight[S, N, in, out]`` -> ``[S, N, *B, out]``."""
+    s, n = weight.shape[0], weight.shape[1]
+    m, f = x.shape[1], x.shape[-1]
+    batch_shape = x.shape[2:-1]
+    h = (x if m == n else x.expand(s, n, *x.shape[2:])).reshape(s * n, -1, f)
+    return _members_matmul(h, weight, bias).reshape(s, n, *batch_shape, weight.shape[-1])
 
 
 def member_generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:

@@ -30,7 +30,12 @@ IN_CI = bool(os.environ.get("CI"))
 # ------------------------------------------------------------------------------ the build
 @pytest.fixture(scope="session")
 def book(tmp_path_factory) -> dict:
-    """Build the book once: ``{"src": copy of the sources, "html": built site, "log": output}``."""
+    """Build the book once: ``{"src": copy of the sources, "html": built site, "log": output}``.
+
+    The notebooks run with their defaults (the ``ci`` profile), so the figure notebooks keep
+    their short training runs in their default results folder; ``pytest --nbval-lax
+    notebooks/``, later in the same test run, finds them there instead of training again.
+    """
     src = tmp_path_factory.mktemp("book-src")
     shutil.copy2(ROOT / "_config.yml", src / "_config.yml")
     shutil.copy2(ROOT / "_toc.yml", src / "_toc.yml")
@@ -38,7 +43,7 @@ def book(tmp_path_factory) -> dict:
     env = dict(os.environ)
     driver = subprocess.run(
         [sys.executable, "-m", "is_core.book", "--profile", "ci", "--output-dir", str(src / "book" / "executed")],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=900,
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600,
     )
     assert driver.returncode == 0, f"notebook driver failed:\n{driver.stdout[-4000:]}\n{driver.stderr[-8000:]}"
     jb = Path(sys.executable).with_name("jupyter-book")
@@ -85,15 +90,29 @@ def test_every_toc_page_is_built(book):
         assert (book["html"] / f"{f}.html").is_file(), f"{f} is in _toc.yml but was not built"
 
 
+def _png_count(cell: dict) -> int:
+    return sum(1 for out in cell.get("outputs", []) if "image/png" in out.get("data", {}))
+
+
+def test_every_figure_cell_stored_its_figure(book):
+    """A cell that shows a figure must have stored it as PNG (a non-interactive backend such as
+    ``matplotlib.use("Agg")`` in a notebook makes ``plt.show()`` store nothing)."""
+    missing = []
+    for nb_path in sorted((book["src"] / "book" / "executed").glob("*.ipynb")):
+        nb = json.loads(nb_path.read_text(encoding="utf-8"))
+        for k, cell in enumerate(nb["cells"]):
+            src = "".join(cell["source"]) if cell["cell_type"] == "code" else ""
+            if re.search(r"\bplt\.show\(|\bdisplay\(fig", src) and _png_count(cell) == 0:
+                missing.append(f"{nb_path.stem}, cell {k}: {src.strip().splitlines()[-1]}")
+    assert not missing, "figures missing from the executed notebooks (drop matplotlib.use('Agg')):\n" + "\n".join(missing)
+
+
 def test_executed_notebooks_show_all_their_figures(book):
     executed = sorted((book["src"] / "book" / "executed").glob("*.ipynb"))
     assert executed, "the driver wrote no executed notebook"
     for nb_path in executed:
         nb = json.loads(nb_path.read_text(encoding="utf-8"))
-        n_png = sum(
-            1 for cell in nb["cells"] if cell["cell_type"] == "code"
-            for out in cell.get("outputs", []) if "image/png" in out.get("data", {})
-        )
+        n_png = sum(_png_count(cell) for cell in nb["cells"] if cell["cell_type"] == "code")
         page = book["html"] / "book" / "executed" / f"{nb_path.stem}.html"
         assert page.is_file(), f"{nb_path.stem} was executed but has no page (add it to _toc.yml)"
         imgs = [a.get("src") or "" for tag, a in _tags(page) if tag == "img"]

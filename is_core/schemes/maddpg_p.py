@@ -26,8 +26,6 @@ does not reach the predictors, which learn only from eqs. 12-13.
 """
 from __future__ import annotations
 
-import torch
-
 from . import register_scheme
 from .base import Scheme, SchemeContext
 from .intention_sharing import ImaginedTrajectoryModule

@@ -1,0 +1,322 @@
+"""How fast one gradient step and one training step run: ``python -m is_core.bench``.
+
+Measures, side by side in one process, with one thread count, minibatch 128 and ``H = 5``:
+
+* gradient updates per second of MADDPG and IS on PP-N3-v0 and PP-N4-v0, with 1, 2, 5 and 10
+  stacked seeds (``MADDPG.update`` on a minibatch sampled from a replay of real rows);
+* the same update written the way typical MADDPG repositories write it
+  (``benchmarks/reference_maddpg.py``: one ``nn.Module`` per agent, a Python loop over agents,
+  plain ``nn.Linear``; it computes the same losses, ``tests/test_reference_equivalence.py``);
+  several seeds of the reference are separate runs, so its rate per seed does not depend on
+  the number of seeds and it is timed with one;
+* the achieved matrix-multiply FLOP rate of the update: FLOPs counted from the layer sizes
+  (forward ``2 * in * out * rows`` per linear layer; backward ``2 * in * out * rows`` for the
+  weight gradient where the loss trains the layer, and as much again for the input gradient
+  where the gradient flows on), against the machine's fp32 matmul peak measured with one
+  large matrix product (``--peak-size``) in the same process and thread count;
+* end-to-end training environment steps per second on PP-N3-v0 at the paper's update ratio
+  (one gradient step per 4 environment steps, done at episode ends), through
+  :class:`is_core.train.Trainer`'s ``collect()`` and ``train_updates()``, after the warm-up.
+
+Every case is timed ``--repeats`` times, round-robin over all cases (so a change of machine
+load hits every case alike); the table gives medians. Prints one markdown table and writes it
+to ``--out`` (default ``book/results/bench/training_step.md``).
+
+    .venv/bin/python -m is_core.bench [--threads 1] [--repeats 5] [--seconds 1.0] [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import math
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from .config import preset
+from .maddpg import MADDPG
+from .schemes.base import SchemeContext
+from .train import Trainer
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_OUT = ROOT / "book" / "results" / "bench" / "training_step.md"
+ENVS = {"PP-N3-v0": 3, "PP-N4-v0": 4}
+
+
+def load_reference():
+    """``benchmarks/reference_maddpg.py`` as a module (``benchmarks`` is not a package)."""
+    for base in (Path.cwd(), ROOT):
+        path = base / "benchmarks" / "reference_maddpg.py"
+        if path.exists():
+            spec = importlib.util.spec_from_file_location("reference_maddpg", path)
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+            return module
+    raise FileNotFoundError("benchmarks/reference_maddpg.py not found; run from the repository root")
+
+
+# ----------------------------------------------------------------------------- FLOP count
+def linear_flops(sizes, rows: int, *, forward: bool = True, weight_grad: bool = False, input_grad: bool = False,
+                 first_input_grad: bool = False) -> int:
+    """Multiply-add FLOPs (2 per multiply-add) of an MLP with layer ``sizes`` applied to ``rows`` rows.
+
+    ``weight_grad``: the backward computes every layer's weight gradient; ``input_grad``: it
+    computes the input gradient of every layer but the first (``first_input_grad`` for that one)."""
+    total = 0
+    for k, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        unit = 2 * a * b * rows
+        total += unit * (int(forward) + int(weight_grad) + int(input_grad and (k > 0 or first_input_grad)))
+    return total
+
+
+def update_flops(scheme: str, n: int, obs_dim: int, act_dim: int, cfg) -> int:
+    """Matmul FLOPs of one ``MADDPG.update`` of one seed (elementwise work and Adam not counted)."""
+    b, h = cfg.batch_size, cfg.horizon
+    rows = n * b  # every member applies its network to the batch
+    d_m = cfg.message_dim if scheme == "is" else 0
+    actor = [obs_dim + n * d_m, *cfg.hidden, act_dim]
+    critic = [n * (obs_dim + act_dim), *cfg.hidden, 1]
+    f = 0
+    f += linear_flops(critic, rows)                                         # target critic
+    f += linear_flops(actor, rows)                                          # target policy on o'
+    f += linear_flops(critic, rows, weight_grad=True, input_grad=True)      # critic loss
+    f += linear_flops(actor, rows, weight_grad=True, input_grad=True, first_input_grad=d_m > 0)  # actor loss
+    f += linear_flops(critic, rows, input_grad=True, first_input_grad=True)  # dQ/da through the critic
+    if scheme == "is":
+        f_a = [obs_dim, *cfg.action_predictor_hidden, (n - 1) * act_dim]
+        f_o = [obs_dim + n * act_dim, *cfg.predictor_hidden, obs_dim]
+        step = linear_flops(f_a, rows) + linear_flops(f_o, rows) + linear_flops(actor, rows)
+        f += 2 * (h - 1) * step                                             # online and target rollouts
+        tau = obs_dim + act_dim
+        attention = linear_flops([tau, cfg.message_dim], rows * h) + linear_flops([tau, cfg.attention_dim], rows * h) \
+            + linear_flops([n * d_m, cfg.attention_dim], rows)
+        f += 2 * attention + attention                                      # forward twice, weight grads once
+        f += linear_flops(f_a, rows, weight_grad=True, input_grad=True)      # eq. (12)
+        f += linear_flops(f_o, rows, weight_grad=True, input_grad=True)      # eq. (13)
+    return f
+
+
+# ----------------------------------------------------------------------------- timing
+@dataclass
+class Case:
+    """One timed thing: ``run()`` does ``work`` units (updates, env steps, FLOPs)."""
+
+    kind: str
+    scheme: str
+    n: int
+    seeds: int
+    run: Callable[[], float]      # returns the units done
+    unit: str
+    flops_per_unit: float = 0.0   # per call unit, all seeds together
+    iters: int = 1
+    wall: list = field(default_factory=list)
+    cpu: list = field(default_factory=list)
+
+    def time_once(self, sync: Callable[[], None]) -> None:
+        sync()
+        t0, c0 = time.perf_counter(), time.process_time()
+        units = 0.0
+        for _ in range(self.iters):
+            units += self.run()
+        sync()
+        self.wall.append(units / (time.perf_counter() - t0))
+        self.cpu.append(units / max(time.process_time() - c0, 1e-9))
+
+    def calibrate(self, seconds: float, sync) -> None:
+        sync()
+        t0 = time.perf_counter()
+        self.run()
+        sync()
+        dt = time.perf_counter() - t0
+        self.iters = max(1, math.ceil(seconds / max(dt, 1e-6)))
+
+    @property
+    def rate(self) -> float:
+        return statistics.median(self.wall)
+
+    @property
+    def cpu_rate(self) -> float:
+        return statistics.median(self.cpu)
+
+    @property
+    def spread(self) -> float:
+        return (max(self.wall) - min(self.wall)) / self.rate if self.wall else math.nan
+
+
+def _filled_trainer(env: str, scheme: str, seeds: int, batch: int, device: str, warmup: int, **kw) -> Trainer:
+    cfg = preset("tiny", env=env, scheme=scheme, seeds=tuple(range(seeds)), batch_size=batch, horizon=5,
+                 buffer_size=max(4 * batch, 5_000), warmup_steps=warmup, device=device, progress=False, **kw)
+    return Trainer(cfg)
+
+
+def update_cases(scheme: str, env: str, seeds_list, batch: int, device: str, reference, n_batches: int = 8):
+    """is_core updates at every stacked-seed count, and the per-agent reference at one seed."""
+    trainer = _filled_trainer(env, scheme, 1, batch, device, warmup=10**9)
+    for _ in range(4 * batch):
+        trainer.collect()
+    rows = [trainer.replay.sample(batch, trainer.sample_gens) for _ in range(n_batches)]
+    n, ctx1 = trainer.ctx.n_agents, trainer.ctx
+    flops1 = update_flops(scheme, n, ctx1.obs_dim, ctx1.action_dim, trainer.cfg)
+    cases = []
+    for s in seeds_list:
+        cfg = trainer.cfg.replace(seeds=tuple(range(s)))
+        ctx = SchemeContext(seeds=cfg.seeds, n_agents=n, obs_dim=ctx1.obs_dim, action_dim=ctx1.action_dim, config=cfg)
+        learner = MADDPG(ctx).to(device)
+        # the same real rows for every seed (the cost does not depend on the values)
+        batches = [{k: v.expand(s, *v.shape[1:]).contiguous() for k, v in r.items()} for r in rows]
+        state = {"k": 0}
+
+        def run(learner=learner, batches=batches, state=state):
+            learner.update(batches[state["k"] % len(batches)])
+            state["k"] += 1
+            return 1.0
+
+        cases.append(Case("update", scheme, n, s, run, "updates/s", flops_per_unit=flops1 * s))
+    if reference is not None:
+        ref = reference.ReferenceMADDPG(n, ctx1.obs_dim, ctx1.action_dim, trainer.cfg, scheme).to(device)
+        ref.load_is_core(trainer.learner, 0)
+        ref_batches = [{k: v[0] for k, v in r.items()} for r in rows]
+        state = {"k": 0}
+
+        def run_ref(ref=ref, batches=ref_batches, state=state):
+            ref.update(batches[state["k"] % len(batches)])
+            state["k"] += 1
+            return 1.0
+
+        cases.append(Case("reference", scheme, n, 1, run_ref, "updates/s", flops_per_unit=flops1))
+    return cases
+
+
+def end_to_end_case(scheme: str, seeds: int, batch: int, device: str, env: str = "PP-N3-v0") -> Case:
+    """Collection plus the owed updates (1 per ``update_every`` steps, at episode ends), policy acting."""
+    trainer = _filled_trainer(env, scheme, seeds, batch, device, warmup=0)
+    while len(trainer.replay) < 2 * batch:  # fill past one batch, so every episode end trains
+        if bool(trainer.collect().any()):
+            trainer.train_updates()
+
+    def run(trainer=trainer):
+        before = trainer.step
+        while True:
+            done = trainer.collect()
+            if bool(done.any()):
+                trainer.train_updates()
+                break
+        return float((trainer.step - before) * seeds)
+
+    return Case("end-to-end", scheme, ENVS[env], seeds, run, "env-steps/s")
+
+
+def peak_case(size: int, device: str) -> Case:
+    a = torch.randn(size, size, device=device)
+    b = torch.randn(size, size, device=device)
+    out = torch.empty(size, size, device=device)
+
+    def run():
+        torch.mm(a, b, out=out)
+        return 2.0 * size ** 3
+
+    return Case("matmul peak", "-", size, 1, run, "FLOP/s")
+
+
+# ----------------------------------------------------------------------------- report
+def _fmt(x: float) -> str:
+    if not math.isfinite(x):
+        return "-"
+    return f"{x:,.0f}" if x >= 100 else (f"{x:.1f}" if x >= 10 else f"{x:.2f}")
+
+
+def table(cases: list[Case], peak: Case, threads: int, device: str, repeats: int) -> str:
+    peak_rate = peak.rate
+    ref = {(c.scheme, c.n): c for c in cases if c.kind == "reference"}
+    one = {(c.scheme, c.n): c for c in cases if c.kind == "update" and c.seeds == 1}
+    lines = ["| measured | scheme | N | seeds | rate | per seed | reference per seed | speed-up | time vs 1 seed | GFLOP/s | of peak | spread |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for c in cases:
+        per_seed = c.rate / c.seeds
+        r = ref.get((c.scheme, c.n)) if c.kind == "update" else None
+        base = one.get((c.scheme, c.n)) if c.kind == "update" else None
+        gflops = c.rate * c.flops_per_unit / 1e9 if c.flops_per_unit else math.nan
+        cells = [c.kind if c.kind != "update" else "update (is_core)", c.scheme, str(c.n), str(c.seeds),
+                 f"{_fmt(c.rate)} {c.unit}", _fmt(per_seed),
+                 _fmt(r.rate) if r else "-", f"{per_seed / r.rate:.1f}x" if r else "-",
+                 f"{base.rate / c.rate:.2f}x" if base else "-",
+                 _fmt(gflops), f"{gflops * 1e9 / peak_rate:.0%}" if math.isfinite(gflops) else "-",
+                 f"{c.spread:.0%}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append(f"| matmul peak (one {peak.n}x{peak.n} fp32 product) | - | - | - | {peak_rate / 1e9:.1f} GFLOP/s | - | - | - | - "
+                 f"| {peak_rate / 1e9:.1f} | 100% | {peak.spread:.0%} |")
+    cpu = platform.processor() or platform.machine()
+    note = (f"\nMedians of {repeats} interleaved repeats; {threads} thread(s) (`torch.set_num_threads`), device `{device}`, "
+            f"torch {torch.__version__}, {cpu}, {_cpu_name()}; batch 128, H = 5; "
+            f"written by `python -m is_core.bench`.\n")
+    return "\n".join(lines) + "\n" + note
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip() + f" ({torch.get_num_threads()} torch thread(s) of {_ncpu()} CPUs)"
+    except OSError:
+        pass
+    return platform.platform()
+
+
+def _ncpu() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def main(argv=None) -> str:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads for every case (default 1)")
+    ap.add_argument("--repeats", type=int, default=5, help="timings per case, round-robin over the cases")
+    ap.add_argument("--seconds", type=float, default=1.0, help="target length of one timing")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 5, 10], help="stacked seed counts of the update")
+    ap.add_argument("--end-to-end-seeds", type=int, nargs="+", default=[1, 10])
+    ap.add_argument("--peak-size", type=int, default=1024, help="side of the square matmul that measures the peak")
+    ap.add_argument("--quick", action="store_true", help="smoke run: 2 repeats of 0.2 s, seeds 1 and 2")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="markdown file to write ('-' to skip)")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.repeats, args.seconds, args.seeds, args.end_to_end_seeds = 2, 0.2, [1, 2], [1]
+    torch.set_num_threads(args.threads)
+    device = args.device
+    sync = (lambda: torch.cuda.synchronize()) if device.startswith("cuda") else (lambda: None)
+    reference = load_reference()
+    cases: list[Case] = []
+    for scheme in ("maddpg", "is"):
+        for env in ENVS:
+            cases += update_cases(scheme, env, args.seeds, 128, device, reference)
+    for scheme in ("maddpg", "is"):
+        for s in args.end_to_end_seeds:
+            cases.append(end_to_end_case(scheme, s, 128, device))
+    peak = peak_case(args.peak_size, device)
+    everything = cases + [peak]
+    for c in everything:  # warm-up (allocator, lazy initialisation) and iterations per timing
+        c.run()
+        c.calibrate(args.seconds, sync)
+    for r in range(args.repeats):
+        for c in everything:
+            c.time_once(sync)
+        print(f"round {r + 1}/{args.repeats} done", file=sys.stderr, flush=True)
+    order = {"update": 0, "reference": 1, "end-to-end": 2}
+    cases.sort(key=lambda c: (order[c.kind] > 1, c.scheme, c.n, order[c.kind], c.seeds))
+    text = table(cases, peak, args.threads, device, args.repeats)
+    print(text)
+    if str(args.out) != "-":
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+    return text
+
+
+if __name__ == "__main__":
+    main()
