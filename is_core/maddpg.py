@@ -105,12 +105,15 @@ class Critics(nn.Module):
         self.q = StackedMLP(ctx.n_seeds, n, n * (o + a), ctx.config.hidden, 1, "none")
         self.q.reset_parameters(member_generators(ctx.seeds, stream=2))
 
-    def forward(self, obs: torch.Tensor, joint_act: torch.Tensor) -> torch.Tensor:
-        """``obs[S,N,B,O]`` and joint actions ``[S,1 or N,B,N*A]`` -> ``Q[S,N,B,1]``."""
+    def forward(self, obs: torch.Tensor, joint_act: torch.Tensor, *, detach_weights: bool = False) -> torch.Tensor:
+        """``obs[S,N,B,O]`` and joint actions ``[S,1 or N,B,N*A]`` -> ``Q[S,N,B,1]``.
+
+        ``detach_weights=True``: the critics as fixed functions of their input (the gradient
+        reaches ``joint_act``, never the critics' weights), as the actor loss uses them."""
         joint_obs = all_agents(obs)
         if joint_act.shape[1] != 1:
             joint_obs = joint_obs.expand(-1, joint_act.shape[1], -1, -1)
-        return self.q(torch.cat([joint_obs, joint_act], dim=-1))
+        return self.q(torch.cat([joint_obs, joint_act], dim=-1), detach_weights=detach_weights)
 
 
 class MADDPG(nn.Module):
@@ -156,7 +159,8 @@ class MADDPG(nn.Module):
         out = {"critic_loss": critic_loss(q, y)}
         received = scale_gradient(m_prev, 1.0 / n) if self.scheme.differentiable else m_prev.detach()
         own = self.agents.policy(b["obs"], received)
-        q_pi = self.critics(b["obs"], joint_actions_with_own(b["act"], own))
+        # the actor loss trains the actors only: the critics' weights are constants here
+        q_pi = self.critics(b["obs"], joint_actions_with_own(b["act"], own), detach_weights=True)
         out["actor_loss"] = actor_loss(q_pi)
         aux = self.scheme.auxiliary_loss(b, policy=self.agents.policy, critic=self.critics, messages_prev=m_prev.detach())
         if aux is not None:
@@ -171,19 +175,41 @@ class MADDPG(nn.Module):
         All three losses are computed with the parameters before the step; each loss is
         differentiated only with respect to its own parameter group (so the actor loss leaves
         the critics untouched), then the three Adam steps run and the targets follow.
+        Where the scheme is known to keep the groups apart (:data:`SINGLE_BACKWARD_SCHEMES`:
+        no loss reaches another group's parameters once the critics are constants in the actor
+        loss) the three gradients come from one backward pass of the summed losses, which gives
+        the same gradients with one traversal of the graph instead of three.
         """
         out = self.losses(to_members(batch))
         groups = [(out["critic_loss"], self.critic_optimizer)]
         groups.append((out["actor_loss"], self.actor_optimizer))
         if self.aux_optimizer is not None:
             groups.append((out["auxiliary_loss"], self.aux_optimizer))
-        for loss, opt in groups:
-            loss = loss.sum()  # members are independent: summing keeps each member's own gradient
-            params = [p for g in opt.param_groups for p in g["params"]]
-            grads = torch.autograd.grad(loss, params, allow_unused=True)
-            for p, g in zip(params, grads):
-                p.grad = g if g is not None else torch.zeros_like(p)
+        if SINGLE_BACKWARD and self.scheme.name in SINGLE_BACKWARD_SCHEMES:
+            # members are independent: summing keeps each member's own gradient
+            parts = [(loss.sum(), [p for g in opt.param_groups for p in g["params"]]) for loss, opt in groups]
+            total = parts[0][0]
+            for loss, _ in parts[1:]:
+                total = total + loss
+            _set_grads([p for _, ps in parts for p in ps], torch.autograd.grad(total, [p for _, ps in parts for p in ps], allow_unused=True))
+        else:
+            for loss, opt in groups:
+                params = [p for g in opt.param_groups for p in g["params"]]
+                _set_grads(params, torch.autograd.grad(loss.sum(), params, allow_unused=True))
         for _, opt in groups:
             opt.step()
         polyak_update(self._target, self._online, self.cfg.polyak)
         return {k: v.detach() for k, v in out.items() if torch.is_tensor(v)}
+
+
+def _set_grads(params: list[torch.Tensor], grads) -> None:
+    for p, g in zip(params, grads):
+        p.grad = g if g is not None else torch.zeros_like(p)
+
+
+#: Schemes whose losses touch only their own parameter group (checked by
+#: ``tests/test_learner.py``), so one backward pass of the summed losses gives every group's
+#: gradient; other schemes take one ``torch.autograd.grad`` per group.
+SINGLE_BACKWARD_SCHEMES = frozenset({"maddpg", "is"})
+#: Switch for the single backward pass (``False``: always one pass per group).
+SINGLE_BACKWARD = True

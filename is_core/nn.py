@@ -95,7 +95,8 @@ class StackedMLP(nn.Module):
                 w, b = w.detach(), (b.detach() if b is not None else None)
             h = _members_matmul(h, w, b)
             if k < last:
-                h = torch.relu_(h) if _can_relu_inplace(h) else torch.relu(h)
+                # in place on a fresh GEMM output (its backward needs only the GEMM's inputs)
+                h = torch.relu_(h) if w.shape[-1] > SKINNY_OUT else torch.relu(h)
         if self._out is not None:
             h = self._out(h)
         return h.reshape(s, n, *batch_shape, h.shape[-1])
@@ -115,11 +116,6 @@ def _members_matmul(h: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | 
         out = torch.baddbmm(bias.reshape(g, fo, 1), wt, ht) if bias is not None else torch.bmm(wt, ht)
         return out.transpose(1, 2).contiguous()
     return torch.baddbmm(bias.reshape(g, 1, fo), h, w) if bias is not None else torch.bmm(h, w)
-
-
-def _can_relu_inplace(h: torch.Tensor) -> bool:
-    """In place is safe on a fresh GEMM output (its backward needs only the GEMM's inputs)."""
-    return h._base is None and not (h.requires_grad and h.grad_fn is None)
 
 
 def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
