@@ -243,3 +243,11 @@ def table1_weights(root: str | Path, df: pd.DataFrame, episodes: int = 10) -> pd
         record = evaluate(learner, env, cfg.seeds, episodes, cfg.eval_seed, record=True)
         weights[TABLE1_NAMES.get(env, env)] = attention_by_step(record["attention"])
     return attention_table(weights) if weights else pd.DataFrame()
+
+
+def missing_runs(requests: Iterable[RunRequest], df: pd.DataFrame) -> str:
+    """A caption sentence naming the requested runs that are not stored (empty when none is missing)."""
+    have = set(zip(df["env"], df["label"])) if not df.empty else set()
+    missing = [f"{variant_label(r.scheme, r.horizon, r.attention)} on {r.env}" for r in requests
+               if (r.env, variant_label(r.scheme, r.horizon, r.attention)) not in have]
+    return f" Not stored yet, so not shown: {', '.join(missing)}." if missing else ""

@@ -95,26 +95,16 @@ class StackedMLP(nn.Module):
                 w, b = w.detach(), (b.detach() if b is not None else None)
             h = _members_matmul(h, w, b)
             if k < last:
-                # in place on a fresh GEMM output (its backward needs only the GEMM's inputs)
-                h = torch.relu_(h) if w.shape[-1] > SKINNY_OUT else torch.relu(h)
+                h = torch.relu_(h)  # in place on the fresh GEMM output: its backward needs only the GEMM's inputs
         if self._out is not None:
             h = self._out(h)
         return h.reshape(s, n, *batch_shape, h.shape[-1])
-
-
-#: layers with at most this many outputs multiply as ``(W^T x^T)^T``: MKL's batched GEMM is
-#: several times slower on a right operand a few columns wide than on a left operand a few rows high
-SKINNY_OUT = 8
 
 
 def _members_matmul(h: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
     """``h[S*N, rows, in] @ W[S*N, in, out] + b`` for every member, as one batched GEMM."""
     g, fi, fo = h.shape[0], weight.shape[-2], weight.shape[-1]
     w = weight.reshape(g, fi, fo)
-    if fo <= SKINNY_OUT:  # out^T = W^T h^T: the skinny operand on the left
-        wt, ht = w.transpose(1, 2), h.transpose(1, 2)
-        out = torch.baddbmm(bias.reshape(g, fo, 1), wt, ht) if bias is not None else torch.bmm(wt, ht)
-        return out.transpose(1, 2).contiguous()
     return torch.baddbmm(bias.reshape(g, 1, fo), h, w) if bias is not None else torch.bmm(h, w)
 
 
