@@ -133,6 +133,7 @@ class MADDPG(nn.Module):
         self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=cfg.critic_lr, **adam)
         aux = scheme.auxiliary_parameters()
         self.aux_optimizer = torch.optim.Adam(aux, lr=cfg.predictor_lr, **adam) if aux else None
+        self._compiled_losses = None
         self._online = [p for p in list(self.agents.parameters()) + list(self.critics.parameters())]
         self._target = [p for p in list(self.target_agents.parameters()) + list(self.target_critics.parameters())]
 
@@ -169,6 +170,14 @@ class MADDPG(nn.Module):
         out["q_mean"] = q.detach().mean(dim=(-2, -1))
         return out
 
+    def _summed_losses(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """:meth:`losses` and their sum over members and groups (what one backward pass differentiates)."""
+        out = self.losses(b)
+        total = out["critic_loss"].sum() + out["actor_loss"].sum()
+        if self.aux_optimizer is not None:
+            total = total + out["auxiliary_loss"].sum()
+        return total, out
+
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """One gradient step of critics, actors (+ message parameters) and auxiliary networks, then polyak.
 
@@ -177,29 +186,40 @@ class MADDPG(nn.Module):
         the critics untouched), then the three Adam steps run and the targets follow.
         Where the scheme is known to keep the groups apart (:data:`SINGLE_BACKWARD_SCHEMES`:
         no loss reaches another group's parameters once the critics are constants in the actor
-        loss) the three gradients come from one backward pass of the summed losses, which gives
-        the same gradients with one traversal of the graph instead of three.
+        loss), the three gradients come from one backward pass of the summed losses: the same
+        gradients, bit for bit, from one traversal of the graph instead of three.
         """
-        out = self.losses(to_members(batch))
-        groups = [(out["critic_loss"], self.critic_optimizer)]
-        groups.append((out["actor_loss"], self.actor_optimizer))
-        if self.aux_optimizer is not None:
-            groups.append((out["auxiliary_loss"], self.aux_optimizer))
-        if SINGLE_BACKWARD and self.scheme.name in SINGLE_BACKWARD_SCHEMES:
-            # members are independent: summing keeps each member's own gradient
-            parts = [(loss.sum(), [p for g in opt.param_groups for p in g["params"]]) for loss, opt in groups]
-            total = parts[0][0]
-            for loss, _ in parts[1:]:
-                total = total + loss
-            _set_grads([p for _, ps in parts for p in ps], torch.autograd.grad(total, [p for _, ps in parts for p in ps], allow_unused=True))
+        b = to_members(batch)
+        optimizers = [o for o in (self.critic_optimizer, self.actor_optimizer, self.aux_optimizer) if o is not None]
+        if self.single_backward:
+            params = [p for o in optimizers for g in o.param_groups for p in g["params"]]
+            if self.compile_mode is not None:
+                if self._compiled_losses is None:
+                    self._compiled_losses = torch.compile(self._summed_losses, mode=self.compile_mode, dynamic=False)
+                total, out = self._compiled_losses(b)
+            else:
+                total, out = self._summed_losses(b)
+            _set_grads(params, torch.autograd.grad(total, params, allow_unused=True))
         else:
-            for loss, opt in groups:
+            out = self.losses(b)
+            losses = [out["critic_loss"], out["actor_loss"]] + ([out["auxiliary_loss"]] if self.aux_optimizer is not None else [])
+            for loss, opt in zip(losses, optimizers):
                 params = [p for g in opt.param_groups for p in g["params"]]
+                # members are independent: summing keeps each member's own gradient
                 _set_grads(params, torch.autograd.grad(loss.sum(), params, allow_unused=True))
-        for _, opt in groups:
+        for opt in optimizers:
             opt.step()
         polyak_update(self._target, self._online, self.cfg.polyak)
         return {k: v.detach() for k, v in out.items() if torch.is_tensor(v)}
+
+    @property
+    def single_backward(self) -> bool:
+        return SINGLE_BACKWARD and self.scheme.name in SINGLE_BACKWARD_SCHEMES
+
+    @property
+    def compile_mode(self) -> str | None:
+        """The ``torch.compile`` mode of the update's losses, or ``None`` (eager); see :data:`COMPILE_MODE`."""
+        return COMPILE_MODE if self.single_backward else None
 
 
 def _set_grads(params: list[torch.Tensor], grads) -> None:
@@ -207,9 +227,15 @@ def _set_grads(params: list[torch.Tensor], grads) -> None:
         p.grad = g if g is not None else torch.zeros_like(p)
 
 
-#: Schemes whose losses touch only their own parameter group (checked by
-#: ``tests/test_learner.py``), so one backward pass of the summed losses gives every group's
-#: gradient; other schemes take one ``torch.autograd.grad`` per group.
+#: Schemes whose losses touch only their own parameter group (``tests/test_learner.py`` checks
+#: it), so one backward pass of the summed losses gives every group's gradient; the other
+#: schemes take one ``torch.autograd.grad`` per group.
 SINGLE_BACKWARD_SCHEMES = frozenset({"maddpg", "is"})
 #: Switch for the single backward pass (``False``: always one pass per group).
 SINGLE_BACKWARD = True
+#: ``torch.compile`` mode for the losses of :meth:`MADDPG.update` (forward, and through
+#: AOTAutograd the backward), e.g. ``"default"``; ``None`` runs eager. Read when a learner first
+#: updates. Off by default: on the 2-core CPU of ``book/performance.md`` it buys 1.27x for one
+#: IS seed and about 5% for ten, after minutes of compilation, and it rounds differently from
+#: eager (relative 1e-5 after one update).
+COMPILE_MODE: str | None = None

@@ -57,12 +57,15 @@ class ReplayBuffer:
         e = rows["obs"].shape[1]
         if e > self.capacity:
             raise ValueError(f"cannot add {e} rows per seed to a buffer of capacity {self.capacity}")
-        idx = (self.ptr + torch.arange(e, device=self.device)) % self.capacity
+        if self.ptr + e <= self.capacity:  # the usual case: one contiguous slice, no index tensor
+            at = slice(self.ptr, self.ptr + e)
+        else:
+            at = (self.ptr + torch.arange(e, device=self.device)) % self.capacity
         for k in FIELDS:
             v = rows[k]
             if v.dim() == 2:  # [S, E] flags
                 v = v.unsqueeze(-1)
-            self.data[k][:, idx] = v.to(self.data[k].dtype)
+            self.data[k][:, at] = v.to(self.data[k].dtype)
         self.ptr = (self.ptr + e) % self.capacity
         self.size = min(self.size + e, self.capacity)
 

@@ -21,7 +21,7 @@ from typing import Any
 
 import torch
 
-from . import envs
+from . import envs, maddpg
 from .config import TrainConfig
 from .maddpg import MADDPG
 from .replay import ReplayBuffer
@@ -133,6 +133,10 @@ class Trainer:
         e = self.envs
         self.ctx = SchemeContext(seeds=tuple(seeds), n_agents=e.n_agents, obs_dim=e.obs_dim, action_dim=e.action_dim, config=cfg)
         self.learner = MADDPG(self.ctx).to(self.device)
+        self._policy, self._send = self.learner.agents.policy, self._messages
+        if maddpg.COMPILE_MODE is not None:  # the collection step's networks, compiled like the update
+            self._policy = torch.compile(self._policy, mode=maddpg.COMPILE_MODE, dynamic=False)
+            self._send = torch.compile(self._send, mode=maddpg.COMPILE_MODE, dynamic=False)
         self.replay = ReplayBuffer(len(seeds), cfg.buffer_size, e.n_agents, e.obs_dim, e.action_dim,
                                    self.learner.scheme.message_dim, device=self.device)
         self.noise_gens = _generators(seeds, 11, self.device)
@@ -205,6 +209,9 @@ class Trainer:
             write_metrics(self.run_dir, self.metrics)
 
     # ------------------------------------------------------------------ one environment step
+    def _messages(self, obs: torch.Tensor, act: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
+        return self.learner.agents.send(obs, act, received, training=True)[0]
+
     @torch.no_grad()
     def collect(self) -> torch.Tensor:
         """One step of every training environment; stores the rows; returns ``done[S, E]``."""
@@ -213,11 +220,11 @@ class Trainer:
         if self.step < cfg.warmup_steps:
             act = torch.stack([2 * torch.rand(n, e, a, generator=g, device=self.device) - 1 for g in self.noise_gens])
         else:
-            act = self.learner.agents.policy(self.obs, self.received)
+            act = self._policy(self.obs, self.received)
             if cfg.exploration_sigma > 0:
                 noise = torch.stack([torch.randn(n, e, a, generator=g, device=self.device) for g in self.noise_gens])
                 act = (act + cfg.exploration_sigma * noise).clamp(-1.0, 1.0)
-        msg, _ = self.learner.agents.send(self.obs, act, self.received, training=True)
+        msg = self._send(self.obs, act, self.received)
         next_obs, reward, term, trunc, final = self.envs.step(_to_env(act))
         t = lambda x: x.transpose(1, 2)  # member-major [S,N,E,F] -> replay rows [S,E,N,F]
         self.replay.add(obs_prev=t(self.obs_prev), act_prev=t(self.act_prev), msg_pp=t(self.msg_pp), first=self.first[:, 0],

@@ -119,3 +119,36 @@ def test_same_weights_after_updates(scheme, env):
     again = reference.ReferenceMADDPG(learner.ctx.n_agents, learner.ctx.obs_dim, 2, learner.cfg, scheme).load_is_core(learner, 0)
     for (name, p), (_, q) in zip(again.state_dict().items(), ref.state_dict().items()):
         assert torch.allclose(p, q, rtol=1e-4, atol=1e-6), name
+
+
+# ------------------------------------------------------------------ the single backward pass of MADDPG.update
+@pytest.mark.parametrize("scheme", sorted(__import__("is_core.maddpg", fromlist=["x"]).SINGLE_BACKWARD_SCHEMES))
+def test_each_loss_reaches_only_its_own_parameter_group(scheme):
+    """What lets ``MADDPG.update`` differentiate the summed losses in one pass."""
+    learner, _ = make_pair(scheme, "PP-N3-v0", seeds=(0,), seed_index=0)
+    out = learner.losses(to_members(random_batch(learner, seed=4)))
+    groups = {"critic_loss": learner.critic_optimizer, "actor_loss": learner.actor_optimizer, "auxiliary_loss": learner.aux_optimizer}
+    groups = {k: [p for g in o.param_groups for p in g["params"]] for k, o in groups.items() if o is not None}
+    for loss_name in groups:
+        for group_name, params in groups.items():
+            grads = torch.autograd.grad(out[loss_name].sum(), params, allow_unused=True, retain_graph=True)
+            reached = any(g is not None and g.abs().sum() > 0 for g in grads)
+            assert reached == (loss_name == group_name), (loss_name, group_name)
+
+
+@pytest.mark.parametrize("scheme", ["maddpg", "is"])
+def test_single_backward_pass_gives_the_per_group_update_bit_for_bit(scheme, monkeypatch):
+    import is_core.maddpg as maddpg
+
+    one, _ = make_pair(scheme, "PP-N3-v0", seeds=(0, 1), seed_index=0)
+    three, _ = make_pair(scheme, "PP-N3-v0", seeds=(0, 1), seed_index=0)
+    for step in range(2):
+        batch = random_batch(one, seed=20 + step)
+        monkeypatch.setattr(maddpg, "SINGLE_BACKWARD", True)
+        assert one.single_backward
+        one.update(batch)
+        monkeypatch.setattr(maddpg, "SINGLE_BACKWARD", False)
+        assert not three.single_backward
+        three.update(batch)
+    for (name, p), (_, q) in zip(one.state_dict().items(), three.state_dict().items()):
+        assert torch.equal(p, q), name
