@@ -39,6 +39,8 @@ parts:
     numbered: true
     chapters:
       - file: book/reproduction
+        sections:
+          - file: book/executed/reproduction
       - file: book/differences
       - file: book/performance
       - file: book/rerun

@@ -27,6 +27,7 @@ to ``--out`` (default ``book/results/bench/training_step.md``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import math
 import platform
@@ -39,6 +40,7 @@ from pathlib import Path
 
 import torch
 
+from . import maddpg
 from .config import preset
 from .maddpg import MADDPG
 from .schemes.base import SchemeContext
@@ -114,6 +116,7 @@ class Case:
     run: Callable[[], float]      # returns the units done
     unit: str
     flops_per_unit: float = 0.0   # per call unit, all seeds together
+    variant: str = ""             # the switches of an ablation ("" for the defaults)
     iters: int = 1
     wall: list = field(default_factory=list)
     cpu: list = field(default_factory=list)
@@ -155,8 +158,25 @@ def _filled_trainer(env: str, scheme: str, seeds: int, batch: int, device: str, 
     return Trainer(cfg)
 
 
-def update_cases(scheme: str, env: str, seeds_list, batch: int, device: str, reference, n_batches: int = 8):
-    """is_core updates at every stacked-seed count, and the per-agent reference at one seed."""
+@contextlib.contextmanager
+def switches(values: dict):
+    """Set module-level switches (``{"SINGLE_BACKWARD": False, ...}`` of :mod:`is_core.maddpg`) for a block."""
+    old = {k: getattr(maddpg, k) for k in values}
+    try:
+        for k, v in values.items():
+            setattr(maddpg, k, v)
+        yield
+    finally:
+        for k, v in old.items():
+            setattr(maddpg, k, v)
+
+
+def update_cases(scheme: str, env: str, seeds_list, batch: int, device: str, reference, n_batches: int = 8,
+                 variants: dict | None = None):
+    """is_core updates at every stacked-seed count, and the per-agent reference at one seed.
+
+    ``variants``: ``{name: switches}``; each adds one is_core case per seed count with those
+    :mod:`is_core.maddpg` switches set while the learner is built and while it updates."""
     trainer = _filled_trainer(env, scheme, 1, batch, device, warmup=10**9)
     for _ in range(4 * batch):
         trainer.collect()
@@ -164,20 +184,23 @@ def update_cases(scheme: str, env: str, seeds_list, batch: int, device: str, ref
     n, ctx1 = trainer.ctx.n_agents, trainer.ctx
     flops1 = update_flops(scheme, n, ctx1.obs_dim, ctx1.action_dim, trainer.cfg)
     cases = []
-    for s in seeds_list:
-        cfg = trainer.cfg.replace(seeds=tuple(range(s)))
-        ctx = SchemeContext(seeds=cfg.seeds, n_agents=n, obs_dim=ctx1.obs_dim, action_dim=ctx1.action_dim, config=cfg)
-        learner = MADDPG(ctx).to(device)
-        # the same real rows for every seed (the cost does not depend on the values)
-        batches = [{k: v.expand(s, *v.shape[1:]).contiguous() for k, v in r.items()} for r in rows]
-        state = {"k": 0}
+    for variant, flags in (variants or {"": {}}).items():
+        for s in seeds_list:
+            cfg = trainer.cfg.replace(seeds=tuple(range(s)))
+            ctx = SchemeContext(seeds=cfg.seeds, n_agents=n, obs_dim=ctx1.obs_dim, action_dim=ctx1.action_dim, config=cfg)
+            with switches(flags):
+                learner = MADDPG(ctx).to(device)
+            # the same real rows for every seed (the cost does not depend on the values)
+            batches = [{k: v.expand(s, *v.shape[1:]).contiguous() for k, v in r.items()} for r in rows]
+            state = {"k": 0}
 
-        def run(learner=learner, batches=batches, state=state):
-            learner.update(batches[state["k"] % len(batches)])
-            state["k"] += 1
-            return 1.0
+            def run(learner=learner, batches=batches, state=state, flags=flags):
+                with switches(flags):
+                    learner.update(batches[state["k"] % len(batches)])
+                state["k"] += 1
+                return 1.0
 
-        cases.append(Case("update", scheme, n, s, run, "updates/s", flops_per_unit=flops1 * s))
+            cases.append(Case("update", scheme, n, s, run, "updates/s", flops_per_unit=flops1 * s, variant=variant))
     if reference is not None:
         ref = reference.ReferenceMADDPG(n, ctx1.obs_dim, ctx1.action_dim, trainer.cfg, scheme).to(device)
         ref.load_is_core(trainer.learner, 0)
@@ -193,23 +216,28 @@ def update_cases(scheme: str, env: str, seeds_list, batch: int, device: str, ref
     return cases
 
 
-def end_to_end_case(scheme: str, seeds: int, batch: int, device: str, env: str = "PP-N3-v0") -> Case:
+def end_to_end_case(scheme: str, seeds: int, batch: int, device: str, env: str = "PP-N3-v0", variant: str = "",
+                    flags: dict | None = None) -> Case:
     """Collection plus the owed updates (1 per ``update_every`` steps, at episode ends), policy acting."""
-    trainer = _filled_trainer(env, scheme, seeds, batch, device, warmup=0)
-    while len(trainer.replay) < 2 * batch:  # fill past one batch, so every episode end trains
-        if bool(trainer.collect().any()):
-            trainer.train_updates()
+    flags = flags or {}
+    with switches(flags):
+        trainer = _filled_trainer(env, scheme, seeds, batch, device, warmup=0)
+    with switches(flags):
+        while len(trainer.replay) < 2 * batch:  # fill past one batch, so every episode end trains
+            if bool(trainer.collect().any()):
+                trainer.train_updates()
 
     def run(trainer=trainer):
         before = trainer.step
-        while True:
-            done = trainer.collect()
-            if bool(done.any()):
-                trainer.train_updates()
-                break
+        with switches(flags):
+            while True:
+                done = trainer.collect()
+                if bool(done.any()):
+                    trainer.train_updates()
+                    break
         return float((trainer.step - before) * seeds)
 
-    return Case("end-to-end", scheme, ENVS[env], seeds, run, "env-steps/s")
+    return Case("end-to-end", scheme, ENVS[env], seeds, run, "env-steps/s", variant=variant)
 
 
 def peak_case(size: int, device: str) -> Case:
@@ -231,47 +259,75 @@ def _fmt(x: float) -> str:
     return f"{x:,.0f}" if x >= 100 else (f"{x:.1f}" if x >= 10 else f"{x:.2f}")
 
 
-def table(cases: list[Case], peak: Case, threads: int, device: str, repeats: int) -> str:
+def table(cases: list[Case], peak: Case, note: str) -> str:
+    """The markdown table: one row per case, then the matmul peak, then ``note``."""
     peak_rate = peak.rate
     ref = {(c.scheme, c.n): c for c in cases if c.kind == "reference"}
-    one = {(c.scheme, c.n): c for c in cases if c.kind == "update" and c.seeds == 1}
-    lines = ["| measured | scheme | N | seeds | rate | per seed | reference per seed | speed-up | time vs 1 seed | GFLOP/s | of peak | spread |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    one = {(c.kind, c.scheme, c.n, c.variant): c for c in cases if c.kind in ("update", "end-to-end") and c.seeds == 1}
+    lines = ["| measured | scheme | N | seeds | work/s, all seeds | calls/s | vs reference | time vs 1 seed | GFLOP/s | of peak | spread |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for c in cases:
-        per_seed = c.rate / c.seeds
+        calls = c.rate  # MADDPG.update calls per second (all seeds at once)
+        work = c.rate * c.seeds if c.kind != "end-to-end" else c.rate
+        unit = {"update": "seed-updates/s", "reference": "seed-updates/s", "end-to-end": "env-steps/s"}[c.kind]
         r = ref.get((c.scheme, c.n)) if c.kind == "update" else None
-        base = one.get((c.scheme, c.n)) if c.kind == "update" else None
+        base = one.get((c.kind, c.scheme, c.n, c.variant))
+        # time of one stacked call relative to the same call for one seed
+        if base is not None and c.kind == "update":
+            rel = base.rate / c.rate
+        elif base is not None:
+            rel = (base.rate / base.seeds) / (c.rate / c.seeds)  # env-steps/s per seed: time of one step of all seeds
+        else:
+            rel = math.nan
         gflops = c.rate * c.flops_per_unit / 1e9 if c.flops_per_unit else math.nan
-        cells = [c.kind if c.kind != "update" else "update (is_core)", c.scheme, str(c.n), str(c.seeds),
-                 f"{_fmt(c.rate)} {c.unit}", _fmt(per_seed),
-                 _fmt(r.rate) if r else "-", f"{per_seed / r.rate:.1f}x" if r else "-",
-                 f"{base.rate / c.rate:.2f}x" if base else "-",
+        name = {"update": "update (is_core)", "reference": "update (per-agent reference)", "end-to-end": "training (collect + updates)"}[c.kind]
+        if c.variant:
+            name += f", {c.variant}"
+        cells = [name, c.scheme, str(c.n), str(c.seeds), f"{_fmt(work)} {unit}",
+                 _fmt(calls) if c.kind != "end-to-end" else "-",
+                 f"{work / r.rate:.1f}x" if r else "-",
+                 f"{rel:.2f}x" if math.isfinite(rel) else "-",
                  _fmt(gflops), f"{gflops * 1e9 / peak_rate:.0%}" if math.isfinite(gflops) else "-",
                  f"{c.spread:.0%}"]
         lines.append("| " + " | ".join(cells) + " |")
-    lines.append(f"| matmul peak (one {peak.n}x{peak.n} fp32 product) | - | - | - | {peak_rate / 1e9:.1f} GFLOP/s | - | - | - | - "
+    lines.append(f"| matmul peak (one {peak.n}x{peak.n} fp32 product) | - | - | - | - | - | - | - "
                  f"| {peak_rate / 1e9:.1f} | 100% | {peak.spread:.0%} |")
-    cpu = platform.processor() or platform.machine()
-    note = (f"\nMedians of {repeats} interleaved repeats; {threads} thread(s) (`torch.set_num_threads`), device `{device}`, "
-            f"torch {torch.__version__}, {cpu}, {_cpu_name()}; batch 128, H = 5; "
-            f"written by `python -m is_core.bench`.\n")
-    return "\n".join(lines) + "\n" + note
+    return "\n".join(lines) + "\n\n" + note + "\n"
 
 
 def _cpu_name() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
-                return line.split(":", 1)[1].strip() + f" ({torch.get_num_threads()} torch thread(s) of {_ncpu()} CPUs)"
+                return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.platform()
+    return platform.processor() or platform.machine()
 
 
 def _ncpu() -> int:
     import os
 
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+#: the ablations of ``--ablations``: is_core's update with one switch of :mod:`is_core.maddpg` changed
+ABLATIONS = {
+    "one grad call per loss": {"SINGLE_BACKWARD": False},
+    "Adam for-loop": {"ADAM_OPTIONS": {"foreach": False}},
+    "Adam fused": {"ADAM_OPTIONS": {"fused": True}},
+}
+
+
+def run_cases(cases: list[Case], peak: Case, repeats: int, seconds: float, sync) -> None:
+    everything = cases + [peak]
+    for c in everything:  # warm-up (allocator, lazy initialisation, compilation) and iterations per timing
+        c.run()
+        c.calibrate(seconds, sync)
+    for r in range(repeats):
+        for c in everything:
+            c.time_once(sync)
+        print(f"round {r + 1}/{repeats} done", file=sys.stderr, flush=True)
 
 
 def main(argv=None) -> str:
@@ -285,6 +341,9 @@ def main(argv=None) -> str:
     ap.add_argument("--peak-size", type=int, default=1024, help="side of the square matmul that measures the peak")
     ap.add_argument("--quick", action="store_true", help="smoke run: 2 repeats of 0.2 s, seeds 1 and 2")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="markdown file to write ('-' to skip)")
+    ap.add_argument("--ablations", action="store_true",
+                    help="instead: IS on PP-N3-v0 with each switch of ABLATIONS off/on (and --compile), to ablations.md next to --out")
+    ap.add_argument("--compile", action="store_true", help="with --ablations: also torch.compile (COMPILE_MODE='default'; minutes of compilation)")
     args = ap.parse_args(argv)
     if args.quick:
         args.repeats, args.seconds, args.seeds, args.end_to_end_seeds = 2, 0.2, [1, 2], [1]
@@ -293,28 +352,44 @@ def main(argv=None) -> str:
     sync = (lambda: torch.cuda.synchronize()) if device.startswith("cuda") else (lambda: None)
     reference = load_reference()
     cases: list[Case] = []
-    for scheme in ("maddpg", "is"):
-        for env in ENVS:
-            cases += update_cases(scheme, env, args.seeds, 128, device, reference)
-    for scheme in ("maddpg", "is"):
-        for s in args.end_to_end_seeds:
-            cases.append(end_to_end_case(scheme, s, 128, device))
+    if args.ablations:
+        variants = {"": {}, **ABLATIONS}
+        if args.compile:
+            variants["torch.compile"] = {"COMPILE_MODE": "default"}
+        seeds = sorted({args.seeds[0], args.seeds[-1]})
+        cases += update_cases("is", "PP-N3-v0", seeds, 128, device, None, variants=variants)
+        cases += update_cases("maddpg", "PP-N3-v0", seeds, 128, device, None, variants=variants)
+        if args.compile:
+            for scheme in ("maddpg", "is"):
+                for flags, name in (({}, ""), ({"COMPILE_MODE": "default"}, "torch.compile")):
+                    cases.append(end_to_end_case(scheme, 1, 128, device, variant=name, flags=flags))
+        out = args.out.with_name("ablations.md") if str(args.out) != "-" else args.out
+    else:
+        for scheme in ("maddpg", "is"):
+            for env in ENVS:
+                cases += update_cases(scheme, env, args.seeds, 128, device, reference)
+        for scheme in ("maddpg", "is"):
+            for s in args.end_to_end_seeds:
+                cases.append(end_to_end_case(scheme, s, 128, device))
+        out = args.out
     peak = peak_case(args.peak_size, device)
-    everything = cases + [peak]
-    for c in everything:  # warm-up (allocator, lazy initialisation) and iterations per timing
-        c.run()
-        c.calibrate(args.seconds, sync)
-    for r in range(args.repeats):
-        for c in everything:
-            c.time_once(sync)
-        print(f"round {r + 1}/{args.repeats} done", file=sys.stderr, flush=True)
+    run_cases(cases, peak, args.repeats, args.seconds, sync)
     order = {"update": 0, "reference": 1, "end-to-end": 2}
-    cases.sort(key=lambda c: (order[c.kind] > 1, c.scheme, c.n, order[c.kind], c.seeds))
-    text = table(cases, peak, args.threads, device, args.repeats)
+    cases.sort(key=lambda c: (order[c.kind] > 1, c.scheme, c.n, order[c.kind], c.variant != "", c.variant, c.seeds))
+    where = device if device != "cpu" else f"CPU ({_cpu_name()}, {_ncpu()} logical CPUs)"
+    note = (f"Medians of {args.repeats} timings per row, taken round-robin over all rows in one process; "
+            f"{args.threads} torch thread(s); {where}; torch {torch.__version__}; minibatch 128 per seed, H = 5. "
+            "*work/s*: seed-updates (one gradient step of one seed) or environment steps, summed over the stacked seeds; "
+            "*calls/s*: `MADDPG.update` calls; *vs reference*: against the per-agent reference run seed after seed; "
+            "*time vs 1 seed*: wall time of one call (one training step of all seeds) relative to one seed's; "
+            "*GFLOP/s*: matmul FLOPs counted from the layer sizes; *of peak*: against the matmul peak row; "
+            "*spread*: (max - min) / median of the timings. Written by `python -m is_core.bench"
+            + (" --ablations" + (" --compile" if args.compile else "") if args.ablations else "") + "`.")
+    text = table(cases, peak, note)
     print(text)
-    if str(args.out) != "-":
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
+    if str(out) != "-":
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
     return text
 
 

@@ -68,10 +68,13 @@ def joint_actions_with_own(act: torch.Tensor, own: torch.Tensor) -> torch.Tensor
 
 
 def to_members(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """Replay rows ``[S, B, N, F]`` -> member-major ``[S, N, B, F]``; flags ``[S, B, 1]`` -> ``[S, 1, B, 1]``."""
+    """Replay rows ``[S, B, N, F]`` -> member-major ``[S, N, B, F]``; flags ``[S, B, 1]`` -> ``[S, 1, B, 1]``.
+
+    The fields are copied once into member-major memory, so that the networks read them
+    without a copy per use."""
     out = {}
     for k, v in batch.items():
-        out[k] = v.transpose(1, 2) if v.dim() == 4 else (v.unsqueeze(1) if v.dim() == 3 and v.shape[-1] == 1 else v)
+        out[k] = (v.transpose(1, 2) if v.dim() == 4 else (v.unsqueeze(1) if v.dim() == 3 and v.shape[-1] == 1 else v)).contiguous()
     out["reward"] = batch["reward"].transpose(1, 2).unsqueeze(-1)   # [S,N,B,1]
     return out
 

@@ -175,7 +175,8 @@ class Trainer:
 
     def _reset_accumulators(self) -> None:
         s = len(self.cfg.seeds)
-        z = lambda: torch.zeros(s, dtype=torch.float64)
+        # on the training device: adding a loss in never waits for the device (read once per evaluation)
+        z = lambda: torch.zeros(s, dtype=torch.float64, device=self.device)
         self.acc = {"return_sum": z(), "return_count": z(), "critic_loss": z(), "actor_loss": z(), "auxiliary_loss": z(), "n": 0}
 
     def state_dict(self) -> dict:
@@ -240,8 +241,8 @@ class Trainer:
             keep = 1.0 - d
             self.received, self.msg_pp, self.act_prev, self.obs_prev = self.received * keep, self.msg_pp * keep, self.act_prev * keep, self.obs_prev * keep
             self.first = d
-            self.acc["return_sum"] += (self.episode_return * done).sum(-1).double().cpu()
-            self.acc["return_count"] += done.sum(-1).double().cpu()
+            self.acc["return_sum"] += (self.episode_return * done).sum(-1).double()
+            self.acc["return_count"] += done.sum(-1).double()
             self.episode_return = self.episode_return * (~done)
         self.step += e
         self.pending_updates += e / cfg.update_every
@@ -263,7 +264,7 @@ class Trainer:
         self.acc["n"] += 1
         for k in ("critic_loss", "actor_loss", "auxiliary_loss"):
             if k in out:  # [S, N] per member -> per-seed mean over agents
-                self.acc[k] += out[k].mean(-1).double().cpu()
+                self.acc[k] += out[k].mean(-1).double()
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> list[dict[str, Any]]:
@@ -306,7 +307,8 @@ class Trainer:
     def _evaluate_and_log(self, env_steps_per_s: float) -> float:
         cfg = self.cfg
         res = evaluate(self.learner, cfg.env, cfg.seeds, cfg.eval_episodes, cfg.eval_seed, self.device)
-        n, acc = self.acc["n"], self.acc
+        n = self.acc["n"]
+        acc = {k: v.cpu() if torch.is_tensor(v) else v for k, v in self.acc.items()}
         for i, seed in enumerate(cfg.seeds):
             count = float(acc["return_count"][i])
             self.metrics.append({

@@ -13,7 +13,8 @@ import pytest
 import torch
 
 from is_core.config import preset
-from is_core.maddpg import MADDPG, to_members
+import is_core.maddpg as maddpg
+from is_core.maddpg import MADDPG, SINGLE_BACKWARD_SCHEMES, to_members
 from is_core.schemes.base import SchemeContext
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -122,7 +123,7 @@ def test_same_weights_after_updates(scheme, env):
 
 
 # ------------------------------------------------------------------ the single backward pass of MADDPG.update
-@pytest.mark.parametrize("scheme", sorted(__import__("is_core.maddpg", fromlist=["x"]).SINGLE_BACKWARD_SCHEMES))
+@pytest.mark.parametrize("scheme", sorted(SINGLE_BACKWARD_SCHEMES))
 def test_each_loss_reaches_only_its_own_parameter_group(scheme):
     """What lets ``MADDPG.update`` differentiate the summed losses in one pass."""
     learner, _ = make_pair(scheme, "PP-N3-v0", seeds=(0,), seed_index=0)
@@ -138,8 +139,6 @@ def test_each_loss_reaches_only_its_own_parameter_group(scheme):
 
 @pytest.mark.parametrize("scheme", ["maddpg", "is"])
 def test_single_backward_pass_gives_the_per_group_update_bit_for_bit(scheme, monkeypatch):
-    import is_core.maddpg as maddpg
-
     one, _ = make_pair(scheme, "PP-N3-v0", seeds=(0, 1), seed_index=0)
     three, _ = make_pair(scheme, "PP-N3-v0", seeds=(0, 1), seed_index=0)
     for step in range(2):
