@@ -204,6 +204,10 @@ PRESETS: dict[str, TrainConfig] = {
     "tiny": TrainConfig(total_steps=2_000, warmup_steps=500, eval_every=1_000, checkpoint_every=1_000,
                         buffer_size=5_000, batch_size=32, eval_episodes=2, progress=False),
 }
+# The notebooks' default (CI) runs: the tiny budget with small networks, so that every figure
+# notebook trains what it draws in seconds; the book and full profiles use "book"/"paper".
+PRESETS["smoke"] = dataclasses.replace(PRESETS["tiny"], total_steps=1_000, hidden=(32, 32), predictor_hidden=(32, 32),
+                                      action_predictor_hidden=(32, 32))
 
 
 def preset(name: str, **overrides) -> TrainConfig:

@@ -100,6 +100,10 @@ def ensure_runs(requests: Iterable[RunRequest], root: str | Path, *, seeds: Sequ
             if not train_missing:
                 continue
             resume = (run_dir / "checkpoint.pt").exists()
+            if not resume and run_dir.exists():
+                import shutil
+
+                shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to resume
             train(cfg, run_dir, resume=resume)
             source = "trained"
         df = load_metrics(run_dir)
