@@ -206,7 +206,7 @@ PRESETS: dict[str, TrainConfig] = {
 }
 # The notebooks' default (CI) runs: the tiny budget with small networks, so that every figure
 # notebook trains what it draws in seconds; the book and full profiles use "book"/"paper".
-PRESETS["smoke"] = dataclasses.replace(PRESETS["tiny"], total_steps=1_000, hidden=(32, 32), predictor_hidden=(32, 32),
+PRESETS["smoke"] = dataclasses.replace(PRESETS["tiny"], total_steps=1_000, threads=1, hidden=(32, 32), predictor_hidden=(32, 32),
                                       action_predictor_hidden=(32, 32))
 
 
