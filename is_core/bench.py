@@ -120,6 +120,7 @@ class Case:
     iters: int = 1
     wall: list = field(default_factory=list)
     cpu: list = field(default_factory=list)
+    peak_wall: list = field(default_factory=list)  # the matmul peak, timed just before each timing
 
     def time_once(self, sync: Callable[[], None]) -> None:
         sync()
@@ -259,39 +260,54 @@ def _fmt(x: float) -> str:
     return f"{x:,.0f}" if x >= 100 else (f"{x:.1f}" if x >= 10 else f"{x:.2f}")
 
 
+def paired(a: Case, b: Case, per_unit_a: float = 1.0, per_unit_b: float = 1.0, cpu: bool = False) -> float:
+    """Median over the rounds of ``(rate of a) / (rate of b)``, each round's two timings taken
+    moments apart: a ratio that a change of machine load between rounds does not move."""
+    xs, ys = (a.cpu, b.cpu) if cpu else (a.wall, b.wall)
+    return statistics.median(x * per_unit_a / (y * per_unit_b) for x, y in zip(xs, ys))
+
+
 def table(cases: list[Case], peak: Case, note: str) -> str:
-    """The markdown table: one row per case, then the matmul peak, then ``note``."""
-    peak_rate = peak.rate
+    """The markdown table: one row per case, then the matmul peak, then ``note``.
+
+    The rates are medians over the rounds; every ratio (against the reference or the
+    default, against one seed, against the peak) is the median of the per-round ratios."""
     ref = {(c.scheme, c.n): c for c in cases if c.kind == "reference"}
     one = {(c.kind, c.scheme, c.n, c.variant): c for c in cases if c.kind in ("update", "end-to-end") and c.seeds == 1}
-    lines = ["| measured | scheme | N | seeds | work/s, all seeds | calls/s | vs reference | time vs 1 seed | GFLOP/s | of peak | spread |",
+    default = {(c.kind, c.scheme, c.n, c.seeds): c for c in cases if not c.variant}
+    ablations = any(c.variant for c in cases)
+    versus = "vs default" if ablations else "vs reference"
+    lines = [f"| measured | scheme | N | seeds | work/s, all seeds | calls/s | {versus} | time vs 1 seed | GFLOP/s | of peak | spread |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for c in cases:
-        calls = c.rate  # MADDPG.update calls per second (all seeds at once)
-        work = c.rate * c.seeds if c.kind != "end-to-end" else c.rate
+        work_per_call = c.seeds if c.kind != "end-to-end" else 1.0  # end-to-end rates already count every seed
+        work = c.rate * work_per_call
         unit = {"update": "seed-updates/s", "reference": "seed-updates/s", "end-to-end": "env-steps/s"}[c.kind]
-        r = ref.get((c.scheme, c.n)) if c.kind == "update" else None
-        base = one.get((c.kind, c.scheme, c.n, c.variant))
-        # time of one stacked call relative to the same call for one seed
-        if base is not None and c.kind == "update":
-            rel = base.rate / c.rate
-        elif base is not None:
-            rel = (base.rate / base.seeds) / (c.rate / c.seeds)  # env-steps/s per seed: time of one step of all seeds
+        if ablations:
+            other = default.get((c.kind, c.scheme, c.n, c.seeds)) if c.variant else None
+            vs = f"{paired(c, other):.2f}x" if other else "-"
         else:
-            rel = math.nan
+            other = ref.get((c.scheme, c.n)) if c.kind == "update" else None
+            vs = f"{paired(c, other, work_per_call):.1f}x" if other else "-"
+        base = one.get((c.kind, c.scheme, c.n, c.variant))
+        # wall time of one call (one step of all seeds) relative to the same call for one seed
+        if base is None:
+            rel = "-"
+        elif c.kind == "update":
+            rel = f"{paired(base, c):.2f}x"
+        else:
+            rel = f"{paired(base, c, c.seeds, 1.0):.2f}x"  # env-steps/s: time of one step of every seed
         gflops = c.rate * c.flops_per_unit / 1e9 if c.flops_per_unit else math.nan
+        of_peak = (f"{statistics.median(w * c.flops_per_unit / p for w, p in zip(c.wall, c.peak_wall)):.0%}"
+                   if c.flops_per_unit else "-")
         name = {"update": "update (is_core)", "reference": "update (per-agent reference)", "end-to-end": "training (collect + updates)"}[c.kind]
         if c.variant:
             name += f", {c.variant}"
         cells = [name, c.scheme, str(c.n), str(c.seeds), f"{_fmt(work)} {unit}",
-                 _fmt(calls) if c.kind != "end-to-end" else "-",
-                 f"{work / r.rate:.1f}x" if r else "-",
-                 f"{rel:.2f}x" if math.isfinite(rel) else "-",
-                 _fmt(gflops), f"{gflops * 1e9 / peak_rate:.0%}" if math.isfinite(gflops) else "-",
-                 f"{c.spread:.0%}"]
+                 _fmt(c.rate) if c.kind != "end-to-end" else "-", vs, rel, _fmt(gflops), of_peak, f"{c.spread:.0%}"]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append(f"| matmul peak (one {peak.n}x{peak.n} fp32 product) | - | - | - | - | - | - | - "
-                 f"| {peak_rate / 1e9:.1f} | 100% | {peak.spread:.0%} |")
+                 f"| {peak.rate / 1e9:.1f} | 100% | {peak.spread:.0%} |")
     return "\n".join(lines) + "\n\n" + note + "\n"
 
 
@@ -320,12 +336,17 @@ ABLATIONS = {
 
 
 def run_cases(cases: list[Case], peak: Case, repeats: int, seconds: float, sync) -> None:
-    everything = cases + [peak]
-    for c in everything:  # warm-up (allocator, lazy initialisation, compilation) and iterations per timing
+    """Warm every case up, then ``repeats`` rounds over all cases; a short peak timing goes right
+    before each case's, so that each case has a peak measured under the same load."""
+    for c in cases:  # warm-up (allocator, lazy initialisation, compilation) and iterations per timing
         c.run()
         c.calibrate(seconds, sync)
+    peak.run()
+    peak.calibrate(seconds / 4, sync)
     for r in range(repeats):
-        for c in everything:
+        for c in cases:
+            peak.time_once(sync)
+            c.peak_wall.append(peak.wall[-1])
             c.time_once(sync)
         print(f"round {r + 1}/{repeats} done", file=sys.stderr, flush=True)
 
@@ -380,10 +401,13 @@ def main(argv=None) -> str:
     note = (f"Medians of {args.repeats} timings per row, taken round-robin over all rows in one process; "
             f"{args.threads} torch thread(s); {where}; torch {torch.__version__}; minibatch 128 per seed, H = 5. "
             "*work/s*: seed-updates (one gradient step of one seed) or environment steps, summed over the stacked seeds; "
-            "*calls/s*: `MADDPG.update` calls; *vs reference*: against the per-agent reference run seed after seed; "
-            "*time vs 1 seed*: wall time of one call (one training step of all seeds) relative to one seed's; "
-            "*GFLOP/s*: matmul FLOPs counted from the layer sizes; *of peak*: against the matmul peak row; "
-            "*spread*: (max - min) / median of the timings. Written by `python -m is_core.bench"
+            "*calls/s*: `MADDPG.update` calls; "
+            + ("*vs default*: work/s against the same row without the change; " if args.ablations else
+               "*vs reference*: work/s against the per-agent reference, whose seeds run one after another; ")
+            + "*time vs 1 seed*: wall time of one call (one training step of all seeds) relative to one seed's; "
+            "*GFLOP/s*: matmul FLOPs counted from the layer sizes; *of peak*: against the matmul peak, timed right before each timing of the row; "
+            "every ratio is the median of the ratios within a round; "
+            "*spread*: (max - min) / median of a row's timings. Written by `python -m is_core.bench"
             + (" --ablations" + (" --compile" if args.compile else "") if args.ablations else "") + "`.")
     text = table(cases, peak, note)
     print(text)

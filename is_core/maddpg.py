@@ -230,15 +230,17 @@ def _set_grads(params: list[torch.Tensor], grads) -> None:
         p.grad = g if g is not None else torch.zeros_like(p)
 
 
-#: Schemes whose losses touch only their own parameter group (``tests/test_learner.py`` checks
-#: it), so one backward pass of the summed losses gives every group's gradient; the other
+#: Schemes whose losses touch only their own parameter group (``tests/test_reference_equivalence.py``
+#: checks it), so one backward pass of the summed losses gives every group's gradient; the other
 #: schemes take one ``torch.autograd.grad`` per group.
 SINGLE_BACKWARD_SCHEMES = frozenset({"maddpg", "is"})
 #: Switch for the single backward pass (``False``: always one pass per group).
 SINGLE_BACKWARD = True
-#: ``torch.compile`` mode for the losses of :meth:`MADDPG.update` (forward, and through
-#: AOTAutograd the backward), e.g. ``"default"``; ``None`` runs eager. Read when a learner first
-#: updates. Off by default: on the 2-core CPU of ``book/performance.md`` it buys 1.27x for one
-#: IS seed and about 5% for ten, after minutes of compilation, and it rounds differently from
-#: eager (relative 1e-5 after one update).
+#: ``torch.compile`` mode (e.g. ``"default"``) for the losses of :meth:`MADDPG.update` (forward,
+#: and through AOTAutograd the backward; read at every update of a scheme in
+#: :data:`SINGLE_BACKWARD_SCHEMES`) and for the policy and messages of
+#: :meth:`is_core.train.Trainer.collect` (read when the trainer is built); ``None`` runs eager.
+#: Off by default: on the 2-core CPU of ``book/performance.md`` it pays for one IS seed only
+#: (about 1.25x), not for MADDPG or ten stacked seeds, costs minutes of compilation, and rounds
+#: differently from eager (relative 1e-5 after one update).
 COMPILE_MODE: str | None = None

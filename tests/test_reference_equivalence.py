@@ -151,3 +151,16 @@ def test_single_backward_pass_gives_the_per_group_update_bit_for_bit(scheme, mon
         three.update(batch)
     for (name, p), (_, q) in zip(one.state_dict().items(), three.state_dict().items()):
         assert torch.equal(p, q), name
+
+
+@pytest.mark.slow
+def test_compiled_update_matches_eager(monkeypatch):
+    """``COMPILE_MODE``: the torch.compile'd losses give the eager update up to rounding (minutes to compile)."""
+    eager, _ = make_pair("is", "PP-N2-v0", seeds=(0,), seed_index=0)
+    compiled, _ = make_pair("is", "PP-N2-v0", seeds=(0,), seed_index=0)
+    batch = random_batch(eager, batch=16, seed=7)
+    eager.update(batch)
+    monkeypatch.setattr(maddpg, "COMPILE_MODE", "default")
+    compiled.update(batch)
+    for (name, p), (_, q) in zip(eager.state_dict().items(), compiled.state_dict().items()):
+        assert torch.allclose(p, q, rtol=1e-4, atol=1e-6), name

@@ -400,18 +400,42 @@ def test_non_differentiable_schemes_have_no_message_parameters(scheme):
     assert not learner.scheme.differentiable and learner.scheme.actor_parameters() == []
 
 
+@pytest.mark.parametrize("scheme", NEW)
+def test_each_loss_reaches_only_its_own_parameter_group(scheme):
+    """What lets the backbone take all three gradients from one backward pass
+    (``is_core.maddpg.SINGLE_BACKWARD_SCHEMES``): no loss reaches another group's parameters."""
+    learner, b = replay_batch(scheme, env="PP-N4-v0" if scheme == "atoc" else "PP-N3-v0")
+    b["first"] = torch.zeros_like(b["first"])
+    if scheme == "atoc":
+        with torch.no_grad():
+            learner.scheme.initiator.layers[-1].bias.add_(3.0)            # the channel is in use, p not saturated
+    out = learner.losses(b)
+    groups = {"critic_loss": learner.critic_optimizer, "actor_loss": learner.actor_optimizer}
+    if learner.aux_optimizer is not None:
+        groups["auxiliary_loss"] = learner.aux_optimizer
+    assert ("auxiliary_loss" in out) == (learner.aux_optimizer is not None)
+    params = {k: [p for g in o.param_groups for p in g["params"]] for k, o in groups.items()}
+    for loss_name in groups:
+        for group, ps in params.items():
+            grads = torch.autograd.grad(out[loss_name].sum(), ps, allow_unused=True, retain_graph=True)
+            reached = any(g is not None and g.abs().sum() > 0 for g in grads)
+            assert reached == (group == loss_name), (loss_name, group)
+
+
 # ----------------------------------------------------------------------------- learning (slow)
 # A short learning check per scheme. PP-N2-v0 learns slowly: with the paper's settings (gamma
 # 0.99, lr 3e-4, one gradient step per 4 environment steps) MADDPG's deterministic policy is
 # still below uniform random actions after 24,000 steps (final eval 7.0 and 3.0 for seeds 0 and
 # 1, random 6.1). This small preset (shorter horizon, larger steps, one gradient step per
 # environment step, more exploration noise) is the fastest learner found, and it is still not
-# enough in a budget of minutes: at 12,000 steps the mean over seeds 0 and 1 of the final
-# evaluation was DIAL 4.0, TarMAC 2.8, Comm-OA 5.4, ATOC 2.8 (random 6.1, margin 2.0). The
-# assertion is kept as it should be; the known shortfall is an xfail (not strict), so a run that
-# does learn shows up as XPASS.
-LEARN = dict(env="PP-N2-v0", seeds=(0, 1), total_steps=4_000, warmup_steps=1_000, eval_every=2_000,
-             checkpoint_every=4_000, buffer_size=20_000, batch_size=64, eval_episodes=10, update_every=1,
+# enough in a budget of minutes: with seeds 0 and 1 the final evaluation (mean over the seeds)
+# was DIAL 4.0, TarMAC 2.8, Comm-OA 5.4 after 12,000 steps, and DIAL 4.7, TarMAC 2.8,
+# Comm-OA 3.0, ATOC 2.8, MADDPG-p 2.5 after 4,000 steps (random 6.1, margin 2.0). The assertion
+# is kept as it should be; the known shortfall is an xfail (not strict), so a backbone that does
+# learn this fast shows up as XPASS.
+# The budget (one seed, 3,000 steps) keeps the five checks to a few minutes on 2 cores.
+LEARN = dict(env="PP-N2-v0", seeds=(0,), total_steps=3_000, warmup_steps=1_000, eval_every=1_500,
+             checkpoint_every=3_000, buffer_size=20_000, batch_size=64, eval_episodes=10, update_every=1,
              gamma=0.9, actor_lr=1e-3, critic_lr=1e-3, exploration_sigma=0.3)
 LEARN_MARGIN = 2.0
 
@@ -426,5 +450,5 @@ def test_learning_beats_random_actions(scheme):
     metrics = pd.DataFrame(trainer.metrics)
     print(scheme, metrics[["step", "seed", "eval_return", "train_return"]].to_string(), ref)
     last = metrics.query("step == @trainer.step")["eval_return"]
-    # the mean over the seeds of the final deterministic evaluation clearly beats random actions
+    # the final deterministic evaluation (mean over the seeds) clearly beats uniform random actions
     assert last.mean() > ref["random"] + LEARN_MARGIN, (last.tolist(), ref)
