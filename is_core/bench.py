@@ -311,6 +311,39 @@ def table(cases: list[Case], peak: Case, note: str) -> str:
     return "\n".join(lines) + "\n\n" + note + "\n"
 
 
+# ----------------------------------------------------------------------------- profile
+def profile(scheme: str = "is", env: str = "PP-N3-v0", seeds: int = 1, updates: int = 40, steps: int = 400,
+            device: str = "cpu", top: int = 12) -> str:
+    """torch.profiler over ``updates`` IS updates and over ``steps`` collection steps (policy acting,
+    messages sent, environment, replay): the ``top`` operators by self CPU time of each, as markdown."""
+    from torch.profiler import ProfilerActivity, profile as torch_profile
+
+    trainer = _filled_trainer(env, scheme, seeds, 128, device, warmup=0)
+    while len(trainer.replay) < 4 * 128:
+        trainer.collect()
+    batches = [trainer.replay.sample(128, trainer.sample_gens) for _ in range(8)]
+    for b in batches:                                        # warm-up
+        trainer.learner.update(b)
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device.startswith("cuda") else [])
+    sections = []
+    for title, work in ((f"`MADDPG.update`, {scheme}, {env}, {seeds} seed(s), {updates} updates",
+                         lambda: [trainer.learner.update(batches[k % 8]) for k in range(updates)]),
+                        (f"`Trainer.collect`, {scheme}, {env}, {seeds} seed(s), {steps} steps",
+                         lambda: [trainer.collect() for _ in range(steps)])):
+        with torch_profile(activities=activities) as prof:
+            t0 = time.perf_counter()
+            work()
+            wall = time.perf_counter() - t0
+        events = sorted(prof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)
+        total = sum(e.self_cpu_time_total for e in events) or 1.0
+        lines = [f"**{title}**: {wall:.2f} s under the profiler.", "",
+                 "| operator | calls | self CPU | share |", "| --- | ---: | ---: | ---: |"]
+        for e in events[:top]:
+            lines.append(f"| `{e.key}` | {e.count} | {e.self_cpu_time_total / 1e3:.0f} ms | {e.self_cpu_time_total / total:.0%} |")
+        sections.append("\n".join(lines))
+    return "\n\n".join(sections) + "\n\nWritten by `python -m is_core.bench --profile`.\n"
+
+
 def _cpu_name() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -364,6 +397,8 @@ def main(argv=None) -> str:
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="markdown file to write ('-' to skip)")
     ap.add_argument("--ablations", action="store_true",
                     help="instead: IS on PP-N3-v0 with each switch of ABLATIONS off/on (and --compile), to ablations.md next to --out")
+    ap.add_argument("--profile", action="store_true",
+                    help="instead: torch.profiler tables of the IS update and of the collection step, to profile.md next to --out")
     ap.add_argument("--compile", action="store_true", help="with --ablations: also torch.compile (COMPILE_MODE='default'; minutes of compilation)")
     args = ap.parse_args(argv)
     if args.quick:
@@ -371,6 +406,13 @@ def main(argv=None) -> str:
     torch.set_num_threads(args.threads)
     device = args.device
     sync = (lambda: torch.cuda.synchronize()) if device.startswith("cuda") else (lambda: None)
+    if args.profile:
+        text = profile(device=device)
+        print(text)
+        if str(args.out) != "-":
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.with_name("profile.md").write_text(text)
+        return text
     reference = load_reference()
     cases: list[Case] = []
     if args.ablations:

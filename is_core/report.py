@@ -82,43 +82,60 @@ def combine(rows: Sequence[dict]) -> dict:
 
 
 FIG3_ENVS = ("PP-N2-v0", "PP-N3-v0", "PP-N4-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")
+#: A claim judged by looking at a figure, not by a statistic.
+QUALITATIVE = "qualitative: judged on the figure's page"
+
+
+def _per_env(check, df, envs, a, b, last):
+    return combine([{**r, "ours": f"{e}: " + r["ours"]} for e in envs for r in [check(df, e, a, b, last)]])
 
 
 def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> pd.DataFrame:
-    """One row per claim: ``claim``, ``paper`` (where it is shown), ``ours``, ``verdict``."""
+    """One row per claim of the book's reproduction page, numbered as there:
+    ``#``, ``claim``, ``paper`` (where it is shown), ``ours``, ``verdict``."""
     envs = FIG3_ENVS
+    not_n4 = tuple(e for e in envs if e != "PP-N4-v0")
     rows = []
 
     def add(claim, paper, result):
-        rows.append({"claim": claim, "paper": paper, **result})
+        rows.append({"#": len(rows) + 1, "claim": claim, "paper": paper, **result})
 
-    add("Comm-OA performs similarly to MADDPG", "Fig. 3 (a)-(f)",
-        combine([{**similar(df, e, "Comm-OA", "MADDPG", last), "ours": f"{e}: " + similar(df, e, "Comm-OA", "MADDPG", last)["ours"]} for e in envs]))
+    add("Comm-OA performs like MADDPG on every task", "Fig. 3 (a)-(f)", _per_env(similar, df, envs, "Comm-OA", "MADDPG", last))
     for scheme in ("DIAL", "TarMAC", "ATOC"):
-        add(f"{scheme} outperforms MADDPG except on PP N=4", "Fig. 3",
-            combine([{**beats(df, e, scheme, "MADDPG", last), "ours": f"{e}: " + beats(df, e, scheme, "MADDPG", last)["ours"]} for e in envs if e != "PP-N4-v0"]))
+        add(f"{scheme} outperforms MADDPG on every task except PP N=4", "Fig. 3 (a), (b), (d)-(f)",
+            _per_env(beats, df, not_n4, scheme, "MADDPG", last))
+    add("On PP N=4, DIAL, TarMAC and ATOC gain nothing over MADDPG", "Fig. 3 (c)",
+        combine([{**r, "ours": f"{a}: " + r["ours"]} for a in ("DIAL", "TarMAC", "ATOC")
+                 for r in [similar(df, "PP-N4-v0", a, "MADDPG", last)]]))
     for e in envs:
-        add(f"IS outperforms every baseline on {e}", "Fig. 3",
-            combine([beats(df, e, "IS", b, last) for b in BASELINES]))
-    for e in ("PP-N4-v0", "TJ-N3-v0"):
-        add(f"Every H (3, 5, 7) outperforms MADDPG at the end on {e}", "Fig. 4",
-            combine([beats(df, e, lab, "MADDPG", last) for lab in ("IS (H=3)", "IS", "IS (H=7)")]))
-        add(f"H = 7 trains slower than H = 3 and H = 5 on {e} (first half of the budget)", "Fig. 4",
-            _slower(df, e, "IS (H=7)", ("IS (H=3)", "IS")))
-        add(f"IS with attention beats IS without attention on {e}", "Fig. 4",
-            beats(df, e, "IS", "IS (no attention)", last))
+        add(f"IS outperforms every other scheme on {e}", "Fig. 3", combine([beats(df, e, "IS", b, last) for b in BASELINES]))
+    add("The imagined trajectories are plans that change when messages arrive", "Fig. 5",
+        {"ours": "see the imagined trajectories on the Fig. 5 page", "verdict": QUALITATIVE})
+    add("The attention weight is highest at the imagined step where the agent reaches a prey", "Fig. 5",
+        {"ours": "see the attention weights on the Fig. 5 page", "verdict": QUALITATIVE})
+    fig4 = ("PP-N4-v0", "TJ-N3-v0")
+    add("H = 7 trains more slowly than H = 3 and H = 5 (first half of the budget)", "Fig. 4 (a), (b)",
+        combine([{**r, "ours": f"{e}: " + r["ours"]} for e in fig4 for r in [_slower(df, e, "IS (H=7)", ("IS (H=3)", "IS"))]]))
+    add("IS with any H in {3, 5, 7} ends above MADDPG", "Fig. 4 (a), (b)",
+        combine([{**r, "ours": f"{e}: " + r["ours"]} for e in fig4 for lab in ("IS (H=3)", "IS", "IS (H=7)")
+                 for r in [beats(df, e, lab, "MADDPG", last)]]))
+    add("IS with attention outperforms IS with averaged steps", "Fig. 4 (a), (b)",
+        _per_env(beats, df, fig4, "IS", "IS (no attention)", last))
+    add("On PP N=4, IS without attention trains faster than MADDPG but ends at a similar return", "Fig. 4 (a)",
+        combine([_slower(df, "PP-N4-v0", "MADDPG", ("IS (no attention)",)), similar(df, "PP-N4-v0", "IS (no attention)", "MADDPG", last)]))
+    add("On TJ N=3, IS without attention improves training speed and final return over MADDPG", "Fig. 4 (b)",
+        combine([_slower(df, "TJ-N3-v0", "MADDPG", ("IS (no attention)",)), beats(df, "TJ-N3-v0", "IS (no attention)", "MADDPG", last)]))
+    for name, top in (("Fully observable PP (N=3)", ("k", "k+4")), ("Partially observable PP (N=3)", ("k", "k+1"))):
+        claim = f"{name}: the largest average attention weights are on steps {top[0]} and {top[1]}"
+        if attention is not None and name in attention.index:
+            w = attention.loc[name]
+            best = tuple(w.sort_values(ascending=False).index[:2])
+            add(claim, "Table 1", {"ours": " ".join(f"{c}={w[c]:.2f}" for c in w.index),
+                                   "verdict": "reproduced" if set(best) == set(top) else "not reproduced"})
+        else:
+            add(claim, "Table 1", {"ours": "no stored run", "verdict": "not yet measured"})
     for e in ("PP-N2-v0", "PP-N3-v0"):
         add(f"IS outperforms MADDPG-p on {e}", "Fig. 6", beats(df, e, "IS", "MADDPG-p", last))
-    if attention is not None and not attention.empty:
-        for name, top in (("Fully observable PP (N=3)", ("k", "k+4")), ("Partially observable PP (N=3)", ("k", "k+1"))):
-            if name in attention.index:
-                w = attention.loc[name]
-                best = tuple(w.sort_values(ascending=False).index[:2])
-                ok = set(best) == set(top)
-                add(f"{name}: the largest attention weights are on {top[0]} and {top[1]}", "Table 1",
-                    {"ours": " ".join(f"{c}={w[c]:.2f}" for c in w.index), "verdict": "reproduced" if ok else "not reproduced"})
-            else:
-                add(f"{name}: attention weights", "Table 1", {"ours": "no stored run", "verdict": "not yet measured"})
     return pd.DataFrame(rows)
 
 

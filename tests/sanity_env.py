@@ -52,5 +52,12 @@ class Reach(BatchedEnv):
         return (obs[..., 2:] * 10).clamp(-1, 1)
 
 
+#: The learning checks' settings (with the ``paper`` preset): 2 seeds, 3,000 environment steps,
+#: one gradient step per environment step, 64-unit networks; message and attention size 5.
+LEARN = dict(env="Reach-v0", message_dim=5, attention_dim=5, seeds=(0, 1), total_steps=3_000, warmup_steps=1_000,
+             update_every=1, eval_every=1_500, checkpoint_every=1_500, buffer_size=20_000, batch_size=64,
+             eval_episodes=10, hidden=(64, 64), predictor_hidden=(64, 64), action_predictor_hidden=(64, 64))
+
+
 if "Reach-v0" not in registered_ids():
     register("Reach-v0", Reach, "sanity task for the learning checks (tests only)")

@@ -137,7 +137,12 @@ def test_environments_page_has_its_tables(book):
 def test_reproduction_table_lists_every_claim(book):
     page = (book["html"] / "book" / "reproduction.html").read_text(encoding="utf-8")
     assert "<table" in page
-    assert page.count("not yet measured") >= 20
+    for k in (1, 12, 22):
+        assert f"<td><p>{k}</p></td>" in page, f"claim {k} is not listed"
+    computed = (book["html"] / "book" / "executed" / "reproduction.html").read_text(encoding="utf-8")
+    assert "<table" in computed and "verdict" in computed
+    # every claim gets a verdict, measured or not
+    assert sum(computed.count(v) for v in ("not yet measured", "reproduced", "qualitative")) >= 22
 
 
 def test_equations_are_numbered_and_name_their_code(book):

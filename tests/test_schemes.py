@@ -18,8 +18,9 @@ from is_core.schemes import registered_schemes, scheme_class
 from is_core.schemes.atoc import StackedBiLSTM, agent_positions, group_order
 from is_core.schemes.base import SchemeContext, all_agents
 from is_core.train import Trainer, evaluate, reference_returns, train
+from sanity_env import LEARN  # importing it registers Reach-v0
 
-ENVS = envs.registered_ids()
+ENVS = [e for e in envs.registered_ids() if e != "Reach-v0"]  # the paper's environments
 SCHEMES = registered_schemes()
 NEW = ["dial", "tarmac", "comm_oa", "atoc", "maddpg_p"]
 WITH_AUX = {"is", "atoc", "maddpg_p"}
@@ -423,32 +424,21 @@ def test_each_loss_reaches_only_its_own_parameter_group(scheme):
 
 
 # ----------------------------------------------------------------------------- learning (slow)
-# A short learning check per scheme. PP-N2-v0 learns slowly: with the paper's settings (gamma
-# 0.99, lr 3e-4, one gradient step per 4 environment steps) MADDPG's deterministic policy is
-# still below uniform random actions after 24,000 steps (final eval 7.0 and 3.0 for seeds 0 and
-# 1, random 6.1). This small preset (shorter horizon, larger steps, one gradient step per
-# environment step, more exploration noise) is the fastest learner found, and it is still not
-# enough in a budget of minutes: with seeds 0 and 1 the final evaluation (mean over the seeds)
-# was DIAL 4.0, TarMAC 2.8, Comm-OA 5.4 after 12,000 steps, and DIAL 4.7, TarMAC 2.8,
-# Comm-OA 3.0, ATOC 2.8, MADDPG-p 2.5 after 4,000 steps (random 6.1, margin 2.0). The assertion
-# is kept as it should be; the known shortfall is an xfail (not strict), so a backbone that does
-# learn this fast shows up as XPASS.
-# The budget (one seed, 3,000 steps) keeps the five checks to a few minutes on 2 cores.
-LEARN = dict(env="PP-N2-v0", seeds=(0,), total_steps=3_000, warmup_steps=1_000, eval_every=1_500,
-             checkpoint_every=3_000, buffer_size=20_000, batch_size=64, eval_episodes=10, update_every=1,
-             gamma=0.9, actor_lr=1e-3, critic_lr=1e-3, exploration_sigma=0.3)
-LEARN_MARGIN = 2.0
+# The paper's tasks are not learned by any scheme within a CI budget (PP-N2-v0 with the paper's
+# settings: MADDPG's deterministic policy is still below uniform random actions after 24,000
+# steps; the book's reproduction report has the stored runs). So, like the backbone's check in
+# tests/test_training.py, each scheme's learning check runs the real trainer on the sanity task
+# Reach-v0 (tests/sanity_env.py) with the same settings, and must pass on every seed.
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="PP-N2-v0 is not learned in a budget of minutes (see the numbers above LEARN)")
 @pytest.mark.parametrize("scheme", NEW)
 def test_learning_beats_random_actions(scheme):
-    cfg = preset("tiny", scheme=scheme, **LEARN)
-    ref = reference_returns(cfg.env, episodes=cfg.eval_episodes, eval_seed=cfg.eval_seed)
+    """Every seed of every baseline closes at least half of the gap from random to scripted actions."""
+    cfg = preset("paper", scheme=scheme, **LEARN)
+    ref = reference_returns("Reach-v0", episodes=10, eval_seed=cfg.eval_seed)
     trainer = train(cfg)
-    metrics = pd.DataFrame(trainer.metrics)
-    print(scheme, metrics[["step", "seed", "eval_return", "train_return"]].to_string(), ref)
-    last = metrics.query("step == @trainer.step")["eval_return"]
-    # the final deterministic evaluation (mean over the seeds) clearly beats uniform random actions
-    assert last.mean() > ref["random"] + LEARN_MARGIN, (last.tolist(), ref)
+    last = pd.DataFrame(trainer.metrics).query("step == @trainer.step")["eval_return"]
+    gap = ref["heuristic"] - ref["random"]
+    assert gap > 10 and len(last) == len(cfg.seeds)
+    assert last.min() > ref["random"] + 0.5 * gap, (scheme, last.tolist(), ref)

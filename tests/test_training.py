@@ -146,11 +146,7 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ learning
-import sanity_env  # noqa: E402,F401  (registers Reach-v0)
-
-LEARN = dict(env="Reach-v0", message_dim=5, attention_dim=5, seeds=(0, 1), total_steps=3_000, warmup_steps=1_000,
-             update_every=1, eval_every=1_500, checkpoint_every=1_500, buffer_size=20_000, batch_size=64,
-             eval_episodes=10, hidden=(64, 64), predictor_hidden=(64, 64), action_predictor_hidden=(64, 64))
+from sanity_env import LEARN  # noqa: E402  (importing it registers Reach-v0)
 
 
 @pytest.mark.parametrize("scheme", ["maddpg", "is"])

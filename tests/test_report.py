@@ -1,0 +1,63 @@
+"""The reproduction report's statistics and verdicts, on synthetic runs with known answers."""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from is_core.report import QUALITATIVE, beats, difference_ci, final_per_seed, reproduction_table, similar
+
+
+def runs(spec: dict, env="PP-N2-v0", steps=(1000, 2000, 3000, 4000)) -> pd.DataFrame:
+    """``spec = {label: [per-seed final levels]}``; each run rises linearly to its level."""
+    rows = []
+    for label, levels in spec.items():
+        for seed, level in enumerate(levels):
+            for k, step in enumerate(steps):
+                rows.append({"env": env, "label": label, "seed": seed, "step": step,
+                             "eval_return": level * (k + 1) / len(steps)})
+    return pd.DataFrame(rows)
+
+
+def test_final_per_seed_averages_the_last_evaluations():
+    df = runs({"IS": [4.0, 8.0]})
+    # last 2 of 4 evaluations: levels * (3/4 + 4/4) / 2
+    assert final_per_seed(df, "PP-N2-v0", "IS", last=2) == pytest.approx([3.5, 7.0])
+    assert final_per_seed(df, "PP-N2-v0", "MADDPG") is None
+
+
+def test_difference_ci_is_welch():
+    a, b = np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.5, 1.0, 1.5])
+    d, lo, hi = difference_ci(a, b)
+    se = np.sqrt(a.var(ddof=1) / 3 + b.var(ddof=1) / 4)
+    dof = se**4 / ((a.var(ddof=1) / 3) ** 2 / 2 + (b.var(ddof=1) / 4) ** 2 / 3)
+    assert d == pytest.approx(1.25)
+    assert round(dof) == 3 and (hi - d) == pytest.approx(3.182 * se)  # Welch dof 3.23 -> t_{0.975, 3}
+    assert (lo + hi) / 2 == pytest.approx(d)
+
+
+def test_beats_and_similar_give_the_right_verdicts():
+    clear = runs({"IS": [10.0, 10.5, 11.0], "MADDPG": [2.0, 2.5, 3.0]})
+    assert beats(clear, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "reproduced"
+    assert beats(clear, "PP-N2-v0", "MADDPG", "IS")["verdict"] == "not reproduced"
+    assert similar(clear, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "not reproduced"
+    overlap = runs({"IS": [2.0, 6.0, 4.0], "MADDPG": [3.0, 5.0, 4.5]})
+    assert beats(overlap, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "not reproduced"
+    assert similar(overlap, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "reproduced"
+    missing = beats(clear, "PP-N2-v0", "IS", "DIAL")
+    assert missing["verdict"] == "not yet measured" and "DIAL" in missing["ours"]
+
+
+def test_reproduction_table_numbers_every_claim_and_judges_only_what_exists():
+    df = runs({"IS": [10.0, 10.5, 11.0], "MADDPG": [2.0, 2.5, 3.0], "MADDPG-p": [1.0, 1.5, 2.0],
+               "Comm-OA": [2.2, 2.4, 2.9]})
+    t = reproduction_table(df).set_index("#")
+    assert t.index.tolist() == list(range(1, 23))
+    assert t.loc[21, "claim"].endswith("PP-N2-v0") and t.loc[21, "verdict"] == "reproduced"
+    assert t.loc[22, "verdict"] == "not yet measured"
+    # Comm-OA like MADDPG: measured on PP-N2 only (reproduced there), the other tasks are missing
+    assert t.loc[1, "verdict"] == "partly measured: some reproduced"
+    # IS vs every baseline on PP-N2: MADDPG and Comm-OA measured (beaten), DIAL/TarMAC/ATOC missing
+    assert t.loc[6, "verdict"] == "partly measured: some reproduced"
+    assert t.loc[12, "verdict"] == t.loc[13, "verdict"] == QUALITATIVE
+    assert (t.drop(index=[1, 6, 12, 13, 21])["verdict"] == "not yet measured").all()
