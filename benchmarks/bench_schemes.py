@@ -8,7 +8,10 @@ updates per wall-clock second and per CPU second of this process (``time.process
 shared, busy machine the wall-clock rate mostly measures the other processes, the CPU rate much
 less so).
 
-    .venv/bin/python benchmarks/bench_schemes.py [--updates 100] [--repeats 5] [--threads 1]
+    .venv/bin/python benchmarks/bench_schemes.py [--updates 100] [--repeats 5] [--threads 1] [--out FILE]
+
+The table also goes to ``--out`` (default ``book/results/bench/schemes.md``, which the book's
+performance page includes; ``-`` skips it).
 """
 from __future__ import annotations
 
@@ -17,6 +20,7 @@ import os
 import platform
 import statistics
 import time
+from pathlib import Path
 
 import torch
 
@@ -61,6 +65,7 @@ def main(argv=None) -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--schemes", nargs="*", default=None, help="default: every registered scheme")
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "book" / "results" / "bench" / "schemes.md"))
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     schemes = args.schemes or registered_schemes()
@@ -76,17 +81,22 @@ def main(argv=None) -> None:
             rows.append(r)
     base = next(r["rate"] for r in rows if r["scheme"] == "maddpg")
     cpu_base = next(r["cpu_rate"] for r in rows if r["scheme"] == "maddpg")
-    print(f"{args.env}, S = 1, batch {args.batch}, {args.updates} updates x {args.repeats} repeats (median), "
-          f"device {args.device}, {args.threads} thread(s), torch {torch.__version__}, "
-          f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}\n")
-    print("| scheme | updates/s (wall) | range | vs MADDPG | updates per CPU s | vs MADDPG | message dim "
-          "| policy extra input | scheme parameters |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    lines = [f"{args.env}, S = 1, batch {args.batch}, {args.updates} updates x {args.repeats} repeats (median), "
+             f"device {args.device}, {args.threads} thread(s), torch {torch.__version__}, "
+             f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}. "
+             "Written by `python benchmarks/bench_schemes.py`.", "",
+             "| scheme | updates/s (wall) | range | vs MADDPG | updates per CPU s | vs MADDPG | message dim "
+             "| policy extra input | scheme parameters |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         lo, hi = r["spread"]
-        print(f"| {r['label']} | {r['rate']:.0f} | {lo:.0f}-{hi:.0f} | {r['rate'] / base:.2f} | {r['cpu_rate']:.0f} | "
-              f"{r['cpu_rate'] / cpu_base:.2f} | {r['message_dim']} | {r['extra_dim']} | {r['params']:,} |")
-
+        lines.append(f"| {r['label']} | {r['rate']:.0f} | {lo:.0f}-{hi:.0f} | {r['rate'] / base:.2f} | {r['cpu_rate']:.0f} | "
+                     f"{r['cpu_rate'] / cpu_base:.2f} | {r['message_dim']} | {r['extra_dim']} | {r['params']:,} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out != "-":
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text)
 
 if __name__ == "__main__":
     main()

@@ -255,3 +255,21 @@ def missing_runs(requests: Iterable[RunRequest], df: pd.DataFrame) -> str:
     missing = [f"{variant_label(r.scheme, r.horizon, r.attention)} on {r.env}" for r in requests
                if (r.env, variant_label(r.scheme, r.horizon, r.attention)) not in have]
     return f" Not stored yet, so not shown: {', '.join(missing)}." if missing else ""
+
+
+def run_costs(df: pd.DataFrame) -> pd.DataFrame:
+    """What each run in ``df`` (from :func:`load_results`) cost: one row per run with its
+    ``env``, ``label``, ``seeds``, environment ``steps`` per seed, gradient ``updates`` per seed,
+    ``wall_hours`` (training and evaluation, all stacked seeds together) and ``env_steps_per_s``
+    (over all seeds). ``wall_time_s`` of the last row of a run is the run's wall time (kept in the
+    checkpoint, so a resumed run adds up its processes, less the work lost at a kill)."""
+    if df.empty:
+        return pd.DataFrame(columns=["run", "env", "label", "seeds", "steps", "updates", "wall_hours", "env_steps_per_s"])
+    rows = []
+    for run, g in df.groupby("run", sort=True):
+        last = g[g["step"] == g["step"].max()]
+        seeds, steps, wall = g["seed"].nunique(), int(last["step"].iloc[0]), float(last["wall_time_s"].max())
+        rows.append({"run": run, "env": g["env"].iloc[0], "label": g["label"].iloc[0], "seeds": seeds, "steps": steps,
+                     "updates": int(last["updates"].iloc[0]), "wall_hours": wall / 3600,
+                     "env_steps_per_s": seeds * steps / wall if wall > 0 else float("nan")})
+    return pd.DataFrame(rows)

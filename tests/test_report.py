@@ -61,3 +61,16 @@ def test_reproduction_table_numbers_every_claim_and_judges_only_what_exists():
     assert t.loc[6, "verdict"] == "partly measured: some reproduced"
     assert t.loc[12, "verdict"] == t.loc[13, "verdict"] == QUALITATIVE
     assert (t.drop(index=[1, 6, 12, 13, 21])["verdict"] == "not yet measured").all()
+
+
+def test_run_costs_reads_the_last_row_of_each_run():
+    from is_core.experiments import run_costs
+
+    rows = [{"run": "a", "env": "PP-N2-v0", "label": "IS", "seed": s, "step": st, "updates": st // 4, "wall_time_s": st / 10}
+            for s in (0, 1, 2) for st in (1000, 2000)]
+    rows += [{"run": "b", "env": "CN-N3-v0", "label": "MADDPG", "seed": 0, "step": 500, "updates": 125, "wall_time_s": 3600.0}]
+    t = run_costs(pd.DataFrame(rows)).set_index("run")
+    assert t.loc["a", "seeds"] == 3 and t.loc["a", "steps"] == 2000 and t.loc["a", "updates"] == 500
+    assert t.loc["a", "wall_hours"] == pytest.approx(200 / 3600)
+    assert t.loc["a", "env_steps_per_s"] == pytest.approx(3 * 2000 / 200)
+    assert t.loc["b", "wall_hours"] == pytest.approx(1.0) and t.loc["b", "env_steps_per_s"] == pytest.approx(500 / 3600)
