@@ -8,3 +8,20 @@ import torch
 # The CI machine has 2 cores and the suite runs small tensors: one intra-op thread avoids
 # oversubscription (two threads on a busy 2-core machine are many times slower).
 torch.set_num_threads(1)
+
+
+# Under pytest-xdist (scripts/test.sh runs `-n auto --dist loadgroup`): everything that executes
+# the notebooks (nbval over notebooks/, the strict book build, the papermill checks) shares the
+# run folder runs/notebooks and the Jupyter kernel set-up, so it all runs in one worker, in
+# order; every other test is distributed over the workers.
+NOTEBOOK_GROUP = "notebooks"
+_NOTEBOOK_FILES = {"test_book.py", "test_notebooks_papermill.py"}
+
+
+def pytest_collection_modifyitems(config, items):
+    import pytest
+
+    for item in items:
+        path = Path(str(item.fspath))
+        if path.suffix == ".ipynb" or path.name in _NOTEBOOK_FILES:
+            item.add_marker(pytest.mark.xdist_group(NOTEBOOK_GROUP))
