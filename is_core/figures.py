@@ -19,36 +19,60 @@ def plot_learning_curves(curves: pd.DataFrame, envs: Sequence[str], labels: Sequ
 
     ``curves`` comes from :func:`is_core.experiments.learning_curves`; ``references`` maps an
     environment to reference returns (``{"random": x, "heuristic": y}``) drawn as dashed lines.
+    The y-range follows the curves and the random line; a reference far outside it (the scripted
+    heuristic of a task not learned yet) is written in the panel instead of squashing the curves.
+    One legend below the panels lists every label of every panel.
     """
     import matplotlib.pyplot as plt
 
     envs = list(envs)
     ncols = min(ncols, len(envs))
     nrows = -(-len(envs) // ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows), squeeze=False)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.8 * ncols, 3.6 * nrows), squeeze=False)
     labels = list(labels) if labels is not None else list(dict.fromkeys(curves["label"]))
+    legend: dict[str, object] = {}
     for k, env in enumerate(envs):
         ax = axes[k // ncols][k % ncols]
         sub = curves[curves["env"] == env]
+        lo_hi = []
         for label in labels:
             c = sub[sub["label"] == label].sort_values("step")
             if c.empty:
                 continue
             color = SCHEME_COLORS.get(label)
-            ax.plot(c["step"], c["mean"], label=f"{label} (n={int(c['n_seeds'].max())})", color=color, lw=1.6)
+            (line,) = ax.plot(c["step"], c["mean"], color=color, lw=1.6)
+            legend.setdefault(label, line)
+            lo_hi += [c["mean"].min(), c["mean"].max()]
             if c["low"].notna().any():
                 ax.fill_between(c["step"], c["low"], c["high"], color=color, alpha=0.15, lw=0)
-        for name, val in (references or {}).get(env, {}).items():
-            ax.axhline(val, ls="--", lw=0.9, color="gray" if name == "random" else "silver", label=name)
+                lo_hi += [c["low"].min(), c["high"].max()]
+        refs = (references or {}).get(env, {})
+        if "random" in refs:
+            lo_hi.append(refs["random"])
+        if sub.empty:
+            ax.text(0.5, 0.5, "no stored run", transform=ax.transAxes, ha="center", va="center", color="gray")
+        lo, hi = (min(lo_hi), max(lo_hi)) if lo_hi else (0.0, 1.0)
+        span = max(hi - lo, 1e-6)
+        off_scale = []
+        for name, val in refs.items():
+            if lo_hi and not (lo - span <= val <= hi + span):
+                off_scale.append(f"{name}: {val:.1f}")
+                continue
+            line = ax.axhline(val, ls="--", lw=0.9, color="gray" if name == "random" else "silver")
+            legend.setdefault(name, line)
+        if off_scale:
+            ax.text(0.02, 0.97, "off the scale: " + ", ".join(off_scale), transform=ax.transAxes, ha="left", va="top",
+                    fontsize=8, color="dimgray")
         ax.set_title((titles or {}).get(env, env))
         ax.set_xlabel("environment steps")
         ax.set_ylabel(value_name)
         ax.grid(alpha=0.3)
     for k in range(len(envs), nrows * ncols):
         axes[k // ncols][k % ncols].axis("off")
-    handles, names = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=min(len(names), 5), frameon=False, bbox_to_anchor=(0.5, -0.02))
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.tight_layout()
+    names = list(legend)
+    fig.legend([legend[n] for n in names], names, loc="upper center", ncol=min(len(names), 6), frameon=False,
+               bbox_to_anchor=(0.5, 0.0))
     return fig
 
 

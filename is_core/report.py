@@ -69,6 +69,15 @@ def similar(df: pd.DataFrame, env: str, a: str, b: str, last: int = 3) -> dict:
     return out
 
 
+def _missing_names(ours: str) -> list[str]:
+    """The tasks or variants an unmeasured check lacks: ``"PP-N3-v0: no stored run of A, B"`` ->
+    ``["PP-N3-v0"]``; ``"no stored run of A, B"`` or ``"no stored run for: A, B"`` -> ``["A", "B"]``."""
+    if ": no stored run" in ours and not ours.startswith("no stored run"):
+        return [ours.split(": no stored run")[0]]
+    rest = ours.replace("no stored run for: ", "").replace("no stored run of ", "").replace("no stored run", "")
+    return [x.strip() for x in rest.split(",") if x.strip()]
+
+
 def combine(rows: Sequence[dict]) -> dict:
     """All sub-checks together: reproduced only when every measured one is and none is missing."""
     verdicts = [r["verdict"] for r in rows]
@@ -78,7 +87,13 @@ def combine(rows: Sequence[dict]) -> dict:
     else:
         verdict = "reproduced" if all(v == "reproduced" for v in verdicts) else (
             "not reproduced" if "reproduced" not in verdicts else "partly reproduced")
-    return {"ours": "<br>".join(r["ours"] for r in rows), "verdict": verdict}
+    measured = [r["ours"] for r in rows if r["verdict"] != "not yet measured"]
+    missing = [r["ours"] for r in rows if r["verdict"] == "not yet measured"]
+    if missing:
+        # one line for what is missing: the tasks (or variants) without their runs
+        where = [w for m in missing for w in _missing_names(m)]
+        measured.append("no stored run for: " + ", ".join(dict.fromkeys(where)))
+    return {"ours": "<br>".join(measured), "verdict": verdict}
 
 
 FIG3_ENVS = ("PP-N2-v0", "PP-N3-v0", "PP-N4-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")

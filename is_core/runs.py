@@ -103,15 +103,20 @@ def find_runs(root: str | Path) -> list[Path]:
     return sorted(p.parent for p in root.rglob("metrics.csv") if (p.parent / "config.json").exists())
 
 
-def load_all_metrics(root: str | Path):
+def load_all_metrics(root: str | Path, complete_only: bool = True):
     """Concatenated metrics of every run below ``root``, with a ``run`` column (folder name)
-    and the config fields ``horizon`` and ``attention`` (to tell ablations apart)."""
+    and the config fields ``horizon`` and ``attention`` (to tell ablations apart).
+
+    ``complete_only``: leave out runs that have not reached their ``total_steps`` (still
+    training, or killed), so that no comparison mixes budgets without saying so."""
     import pandas as pd
 
     frames = []
     for run in find_runs(root):
         df = load_metrics(run)
         cfg = load_config(run)
+        if complete_only and (df.empty or int(df["step"].max()) < cfg.total_steps):
+            continue
         df["run"] = run.name
         df["horizon"] = cfg.horizon
         df["attention"] = cfg.attention

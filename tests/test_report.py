@@ -74,3 +74,21 @@ def test_run_costs_reads_the_last_row_of_each_run():
     assert t.loc["a", "wall_hours"] == pytest.approx(200 / 3600)
     assert t.loc["a", "env_steps_per_s"] == pytest.approx(3 * 2000 / 200)
     assert t.loc["b", "wall_hours"] == pytest.approx(1.0) and t.loc["b", "env_steps_per_s"] == pytest.approx(500 / 3600)
+
+
+def test_results_leave_out_runs_that_have_not_finished(tmp_path):
+    """A run still training (or killed) is not judged: its metrics stop before total_steps."""
+    import shutil
+
+    from is_core.config import preset
+    from is_core.experiments import load_results
+    from is_core.train import train
+
+    cfg = preset("smoke", env="PP-N2-v0", scheme="maddpg", seeds=(0,), total_steps=400, warmup_steps=200,
+                 eval_every=200, checkpoint_every=200, batch_size=16, eval_episodes=1, progress=False)
+    train(cfg, tmp_path / "done")
+    shutil.copytree(tmp_path / "done", tmp_path / "partial")
+    metrics = (tmp_path / "partial" / "metrics.csv").read_text().splitlines()
+    (tmp_path / "partial" / "metrics.csv").write_text("\n".join(metrics[:2]) + "\n")   # header + the row at step 200
+    df = load_results(tmp_path)
+    assert set(df["run"]) == {"done"} and df["step"].max() == 400

@@ -1,0 +1,36 @@
+"""The figure helpers draw what they are given: every label, the bands, the references."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from is_core.figures import plot_learning_curves  # noqa: E402
+
+
+def curves(env, label, level, steps=(1000, 2000, 3000)):
+    return pd.DataFrame({"env": env, "label": label, "step": list(steps), "mean": [level * (k + 1) for k in range(len(steps))],
+                         "low": [level * (k + 1) - 1 for k in range(len(steps))],
+                         "high": [level * (k + 1) + 1 for k in range(len(steps))], "n_seeds": 3})
+
+
+def test_learning_curves_legend_lists_every_label_of_every_panel_and_keeps_the_scale():
+    df = pd.concat([curves("PP-N2-v0", "MADDPG", 1.0), curves("PP-N2-v0", "IS", 1.5), curves("CN-N3-v0", "DIAL", -10.0)])
+    refs = {"PP-N2-v0": {"random": 6.1, "heuristic": 83.2}, "CN-N3-v0": {"random": -34.3, "heuristic": -20.0}}
+    fig = plot_learning_curves(df, ["PP-N2-v0", "PP-N3-v0", "CN-N3-v0"], references=refs)
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert legend == ["MADDPG", "IS", "random", "DIAL", "heuristic"]  # PP's heuristic is off its scale
+    pp, empty, cn = fig.axes[:3]
+    # PP: the heuristic (83.2) is far above the curves (1..4.5) and the random line: written, not drawn
+    assert pp.get_ylim()[1] < 20
+    assert any("heuristic: 83.2" in t.get_text() for t in pp.texts)
+    assert [ln.get_ydata()[0] for ln in pp.lines if ln.get_linestyle() == "--"] == [6.1]
+    # CN: both references are within range and drawn; the panel's curve is the given means
+    assert sorted(ln.get_ydata()[0] for ln in cn.lines if ln.get_linestyle() == "--") == [-34.3, -20.0]
+    assert np.allclose(cn.lines[0].get_ydata(), [-10.0, -20.0, -30.0])
+    assert len(cn.collections) == 1  # the 95% band
+    assert any(t.get_text() == "no stored run" for t in empty.texts)
+    plt.close(fig)
