@@ -39,7 +39,7 @@ def book(tmp_path_factory) -> dict:
     src = tmp_path_factory.mktemp("book-src")
     shutil.copy2(ROOT / "_config.yml", src / "_config.yml")
     shutil.copy2(ROOT / "_toc.yml", src / "_toc.yml")
-    shutil.copytree(ROOT / "book", src / "book", ignore=shutil.ignore_patterns("executed", ".ipynb_checkpoints"))
+    shutil.copytree(ROOT / "book", src / "book", ignore=shutil.ignore_patterns("executed", ".ipynb_checkpoints", "checkpoint.pt"))
     env = dict(os.environ)
     driver = subprocess.run(
         [sys.executable, "-m", "is_core.book", "--profile", "ci", "--output-dir", str(src / "book" / "executed")],
