@@ -143,15 +143,29 @@ def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, 
     for name, top in (("Fully observable PP (N=3)", ("k", "k+4")), ("Partially observable PP (N=3)", ("k", "k+1"))):
         claim = f"{name}: the largest average attention weights are on steps {top[0]} and {top[1]}"
         if attention is not None and name in attention.index:
-            w = attention.loc[name]
-            best = tuple(w.sort_values(ascending=False).index[:2])
-            add(claim, "Table 1", {"ours": " ".join(f"{c}={w[c]:.2f}" for c in w.index),
-                                   "verdict": "reproduced" if set(best) == set(top) else "not reproduced"})
+            add(claim, "Table 1", largest_weights(attention.loc[name], top))
         else:
             add(claim, "Table 1", {"ours": "no stored run", "verdict": "not yet measured"})
     for e in ("PP-N2-v0", "PP-N3-v0"):
         add(f"IS outperforms MADDPG-p on {e}", "Fig. 6", beats(df, e, "IS", "MADDPG-p", last))
     return pd.DataFrame(rows)
+
+
+#: How much the two largest average attention weights must exceed every other one before they
+#: count as "the largest" (with H = 5 a uniform attention gives 0.2 everywhere).
+WEIGHT_MARGIN = 0.01
+
+
+def largest_weights(w: pd.Series, top: Sequence[str], margin: float = WEIGHT_MARGIN) -> dict:
+    """Table 1's claims: are the steps ``top`` the largest average weights, each ahead of every
+    other step by at least ``margin``? Near-uniform weights (all within ``margin`` of each
+    other) do not reproduce the claim, whatever order rounding gives them."""
+    ours = " ".join(f"{c}={w[c]:.3f}" for c in w.index)
+    others = [c for c in w.index if c not in top]
+    ahead = min(w[c] for c in top) - max(w[c] for c in others)
+    if w.max() - w.min() < margin:
+        return {"ours": ours + f" (uniform to within {margin})", "verdict": "not reproduced"}
+    return {"ours": ours, "verdict": "reproduced" if ahead >= margin else "not reproduced"}
 
 
 def _slower(df: pd.DataFrame, env: str, slow: str, fast: Sequence[str]) -> dict:

@@ -92,3 +92,16 @@ def test_results_leave_out_runs_that_have_not_finished(tmp_path):
     (tmp_path / "partial" / "metrics.csv").write_text("\n".join(metrics[:2]) + "\n")   # header + the row at step 200
     df = load_results(tmp_path)
     assert set(df["run"]) == {"done"} and df["step"].max() == 400
+
+
+def test_table1_claims_need_clearly_larger_weights():
+    from is_core.report import largest_weights
+
+    cols = ["k", "k+1", "k+2", "k+3", "k+4"]
+    paper = pd.Series([0.33, 0.18, 0.15, 0.14, 0.20], index=cols)
+    assert largest_weights(paper, ("k", "k+4"))["verdict"] == "reproduced"
+    assert largest_weights(paper, ("k", "k+1"))["verdict"] == "not reproduced"
+    # uniform weights: rounding may put any two steps first; that is no evidence for the claim
+    uniform = pd.Series([0.2004, 0.2003, 0.1998, 0.1997, 0.1998], index=cols)
+    out = largest_weights(uniform, ("k", "k+1"))
+    assert out["verdict"] == "not reproduced" and "uniform" in out["ours"]
