@@ -22,6 +22,7 @@ operation, and the multi-threaded numbers then fall by an order of magnitude for
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import importlib
 import os
 import platform
@@ -132,6 +133,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 32, 1024, 8192], help="batch sizes B")
     parser.add_argument("--ids", nargs="+", default=None, help="registered ids (default: all)")
     parser.add_argument("--seconds", type=float, default=0.3, help="length of one timed run of a cell")
+    parser.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "book" / "results" / "bench" / "envs.md"),
+                        help="markdown file the table also goes to (the book's performance page includes it; '-' skips)")
     args = parser.parse_args(argv)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
@@ -167,16 +170,20 @@ def main(argv: list[str] | None = None) -> None:
         rows[f"{CN_ID} / mpe2"] = [None if m is None else a / m for a, m in zip(rows[CN_ID], rows[MPE2_ROW])]
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"env-steps/s (steps x B / s), median of {args.repeats}; torch {torch.__version__}, "
-          f"{torch.get_num_threads()} thread(s), CPU, {platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} logical cores, load average {load:.1f} at the end\n")
-    print("| environment | " + " | ".join(f"B = {b}" for b in sizes) + " |")
-    print("| --- |" + " ---: |" * len(sizes))
+    lines = [f"env-steps/s (steps x B / s), median of {args.repeats}; torch {torch.__version__}, "
+             f"{torch.get_num_threads()} thread(s), CPU, {platform.processor() or platform.machine()}, "
+             f"{os.cpu_count()} logical cores, load average {load:.1f} at the end. Written by `python benchmarks/bench_envs.py`.", "",
+             "| environment | " + " | ".join(f"B = {b}" for b in sizes) + " |",
+             "| --- |" + " ---: |" * len(sizes)]
     for name, rates in rows.items():
         ratio = " / " in name
         cells = [("-" if r is None else f"{r:.1f}x") if ratio else _fmt(r) for r in rates]
-        print(f"| {name} | " + " | ".join(cells) + " |")
-
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out != "-":
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text)
 
 if __name__ == "__main__":
     main()

@@ -77,6 +77,16 @@ def linear_flops(sizes, rows: int, *, forward: bool = True, weight_grad: bool = 
     return total
 
 
+def rollout_flops(n: int, obs_dim: int, act_dim: int, cfg) -> int:
+    """Matmul FLOPs of one imagined trajectory of every agent for one minibatch of one seed:
+    ``H - 1`` steps of the action predictor, the observation predictor and the policy."""
+    rows = n * cfg.batch_size
+    actor = [obs_dim + n * cfg.message_dim, *cfg.hidden, act_dim]
+    f_a = [obs_dim, *cfg.action_predictor_hidden, (n - 1) * act_dim]
+    f_o = [obs_dim + n * act_dim, *cfg.predictor_hidden, obs_dim]
+    return (cfg.horizon - 1) * (linear_flops(f_a, rows) + linear_flops(f_o, rows) + linear_flops(actor, rows))
+
+
 def update_flops(scheme: str, n: int, obs_dim: int, act_dim: int, cfg) -> int:
     """Matmul FLOPs of one ``MADDPG.update`` of one seed (elementwise work and Adam not counted)."""
     b, h = cfg.batch_size, cfg.horizon
@@ -93,8 +103,7 @@ def update_flops(scheme: str, n: int, obs_dim: int, act_dim: int, cfg) -> int:
     if scheme == "is":
         f_a = [obs_dim, *cfg.action_predictor_hidden, (n - 1) * act_dim]
         f_o = [obs_dim + n * act_dim, *cfg.predictor_hidden, obs_dim]
-        step = linear_flops(f_a, rows) + linear_flops(f_o, rows) + linear_flops(actor, rows)
-        f += 2 * (h - 1) * step                                             # online and target rollouts
+        f += 2 * rollout_flops(n, obs_dim, act_dim, cfg)                   # online and target rollouts
         tau = obs_dim + act_dim
         attention = linear_flops([tau, cfg.message_dim], rows * h) + linear_flops([tau, cfg.attention_dim], rows * h) \
             + linear_flops([n * d_m, cfg.attention_dim], rows)
@@ -341,7 +350,14 @@ def profile(scheme: str = "is", env: str = "PP-N3-v0", seeds: int = 1, updates: 
         for e in events[:top]:
             lines.append(f"| `{e.key}` | {e.count} | {e.self_cpu_time_total / 1e3:.0f} ms | {e.self_cpu_time_total / total:.0%} |")
         sections.append("\n".join(lines))
-    return "\n\n".join(sections) + "\n\nWritten by `python -m is_core.bench --profile`.\n"
+    ctx, cfg = trainer.ctx, trainer.cfg
+    total = update_flops(scheme, ctx.n_agents, ctx.obs_dim, ctx.action_dim, cfg)
+    flops = f"Matmul FLOPs of one update, counted from the layer sizes: {total / 1e6:.0f} MFLOP per seed"
+    if scheme == "is":
+        share = rollout_flops(ctx.n_agents, ctx.obs_dim, ctx.action_dim, cfg) / total
+        flops += (f", of which each of the two imagined trajectories (online from $o^{{t-1}}$, target from $o^t$) "
+                  f"is {share:.0%}, both together {2 * share:.0%}")
+    return "\n\n".join(sections) + f"\n\n{flops}.\n\nWritten by `python -m is_core.bench --profile`.\n"
 
 
 def _cpu_name() -> str:

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from .config import TrainConfig, preset
-from .runs import load_all_metrics, load_config, load_metrics
+from .runs import load_all_metrics, load_config, load_metrics, reached_total_steps
 
 #: the paper's names of the schemes, in the legend order of Fig. 3
 SCHEME_LABELS = {"maddpg": "MADDPG", "dial": "DIAL", "tarmac": "TarMAC", "comm_oa": "Comm-OA", "atoc": "ATOC",
@@ -74,8 +74,7 @@ class RunRequest:
 def is_complete(run_dir: Path, cfg: TrainConfig) -> bool:
     if not (run_dir / "metrics.csv").exists():
         return False
-    df = load_metrics(run_dir)
-    return len(df) > 0 and int(df["step"].max()) >= cfg.total_steps
+    return reached_total_steps(load_metrics(run_dir), cfg.total_steps)
 
 
 def ensure_runs(requests: Iterable[RunRequest], root: str | Path, *, seeds: Sequence[int], steps: int,

@@ -240,7 +240,7 @@ SINGLE_BACKWARD = True
 #: and through AOTAutograd the backward; read at every update of a scheme in
 #: :data:`SINGLE_BACKWARD_SCHEMES`) and for the policy and messages of
 #: :meth:`is_core.train.Trainer.collect` (read when the trainer is built); ``None`` runs eager.
-#: Off by default: on the 2-core CPU of ``book/performance.md`` it pays for one IS seed only
-#: (about 1.25x), not for MADDPG or ten stacked seeds, costs minutes of compilation, and rounds
+#: Off by default: on the 2-core CPU of ``book/performance.md`` it paid for one IS seed only,
+#: not for MADDPG or ten stacked seeds (``python -m is_core.bench --ablations --compile``), costs minutes of compilation, and rounds
 #: differently from eager (relative 1e-5 after one update).
 COMPILE_MODE: str | None = None

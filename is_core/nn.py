@@ -83,11 +83,9 @@ class StackedMLP(nn.Module):
         ``detach_weights=True`` uses the weights as constants: the output still carries the
         gradient to ``x``, but no gradient reaches the weights (how the actor loss uses the critic).
         """
-        s, m, f = x.shape[0], x.shape[1], x.shape[-1]
-        n = self.layers[0].n_agents
+        s, n = x.shape[0], self.layers[0].n_agents
         batch_shape = x.shape[2:-1]
-        # [S*N, rows, in]: one batched matmul per layer; a shared input is copied to every member
-        h = (x if m == n else x.expand(s, n, *x.shape[2:])).reshape(s * n, -1, f)
+        h = _member_rows(x, n)  # reshaped once; then one batched matmul per layer
         last = len(self.layers) - 1
         for k, layer in enumerate(self.layers):
             w, b = layer.weight, layer.bias
@@ -101,6 +99,12 @@ class StackedMLP(nn.Module):
         return h.reshape(s, n, *batch_shape, h.shape[-1])
 
 
+def _member_rows(x: torch.Tensor, n: int) -> torch.Tensor:
+    """``x[S, N or 1, *B, in]`` -> ``[S*N, rows, in]``; a shared input (``1``) is copied to every member."""
+    s, f = x.shape[0], x.shape[-1]
+    return (x if x.shape[1] == n else x.expand(s, n, *x.shape[2:])).reshape(s * n, -1, f)
+
+
 def _members_matmul(h: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
     """``h[S*N, rows, in] @ W[S*N, in, out] + b`` for every member, as one batched GEMM."""
     g, fi, fo = h.shape[0], weight.shape[-2], weight.shape[-1]
@@ -111,10 +115,7 @@ def _members_matmul(h: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | 
 def stacked_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
     """:class:`StackedLinear`'s product: ``x[S, N or 1, *B, in]``, ``weight[S, N, in, out]`` -> ``[S, N, *B, out]``."""
     s, n = weight.shape[0], weight.shape[1]
-    m, f = x.shape[1], x.shape[-1]
-    batch_shape = x.shape[2:-1]
-    h = (x if m == n else x.expand(s, n, *x.shape[2:])).reshape(s * n, -1, f)
-    return _members_matmul(h, weight, bias).reshape(s, n, *batch_shape, weight.shape[-1])
+    return _members_matmul(_member_rows(x, n), weight, bias).reshape(s, n, *x.shape[2:-1], weight.shape[-1])
 
 
 def member_generators(seeds: Sequence[int], stream: int) -> list[torch.Generator]:

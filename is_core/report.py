@@ -45,55 +45,57 @@ def _fmt(x: np.ndarray) -> str:
     return f"{m:.2f} [{lo:.2f}, {hi:.2f}]" if not math.isnan(lo) else f"{m:.2f}"
 
 
-def beats(df: pd.DataFrame, env: str, a: str, b: str, last: int = 3) -> dict:
-    """Does ``a`` beat ``b`` on ``env``? ``ours`` gives both means (95% intervals) and the difference."""
+NOT_MEASURED = "not yet measured"
+
+
+def _missing(names: Sequence[str]) -> dict:
+    """A check that cannot be made: ``missing`` names what has no stored run."""
+    return {"ours": f"no stored run of {', '.join(names)}", "verdict": NOT_MEASURED, "missing": list(names)}
+
+
+def _compare(df: pd.DataFrame, env: str, a: str, b: str, last: int, holds) -> dict:
+    """``a`` against ``b`` on ``env``: both means (95% intervals), the difference with its Welch
+    interval, and the verdict ``holds(lo, hi)`` of that interval."""
     xa, xb = final_per_seed(df, env, a, last), final_per_seed(df, env, b, last)
     if xa is None or xb is None:
-        missing = [n for n, x in ((a, xa), (b, xb)) if x is None]
-        return {"ours": f"no stored run of {', '.join(missing)}", "verdict": "not yet measured"}
+        return _missing([n for n, x in ((a, xa), (b, xb)) if x is None])
     d, lo, hi = difference_ci(xa, xb)
-    verdict = "reproduced" if lo > 0 else "not reproduced"
     steps = int(df[(df["env"] == env) & (df["label"] == a)]["step"].max())
     return {"ours": f"{a} {_fmt(xa)} vs {b} {_fmt(xb)}; difference {d:.2f} [{lo:.2f}, {hi:.2f}] ({len(xa)}/{len(xb)} seeds, {steps:,} steps)",
-            "verdict": verdict}
+            "verdict": "reproduced" if holds(lo, hi) else "not reproduced", "missing": []}
+
+
+def beats(df: pd.DataFrame, env: str, a: str, b: str, last: int = 3) -> dict:
+    """Does ``a`` beat ``b`` on ``env``? Reproduced when the 95% interval of the difference lies above zero."""
+    return _compare(df, env, a, b, last, lambda lo, hi: lo > 0)
 
 
 def similar(df: pd.DataFrame, env: str, a: str, b: str, last: int = 3) -> dict:
     """``a`` performs like ``b``: the 95% interval of the difference contains zero."""
-    out = beats(df, env, a, b, last)
-    if out["verdict"] == "not yet measured":
-        return out
-    xa, xb = final_per_seed(df, env, a, last), final_per_seed(df, env, b, last)
-    _, lo, hi = difference_ci(xa, xb)
-    out["verdict"] = "reproduced" if (lo <= 0 <= hi) else "not reproduced"
-    return out
+    return _compare(df, env, a, b, last, lambda lo, hi: lo <= 0 <= hi)
 
 
-def _missing_names(ours: str) -> list[str]:
-    """The tasks or variants an unmeasured check lacks: ``"PP-N3-v0: no stored run of A, B"`` ->
-    ``["PP-N3-v0"]``; ``"no stored run of A, B"`` or ``"no stored run for: A, B"`` -> ``["A", "B"]``."""
-    if ": no stored run" in ours and not ours.startswith("no stored run"):
-        return [ours.split(": no stored run")[0]]
-    rest = ours.replace("no stored run for: ", "").replace("no stored run of ", "").replace("no stored run", "")
-    return [x.strip() for x in rest.split(",") if x.strip()]
+def _labelled(prefix: str, result: dict) -> dict:
+    """A sub-check of a claim over several tasks (or variants), named by ``prefix``; when it is
+    not measured, the prefix is what is missing."""
+    return {**result, "ours": f"{prefix}: {result['ours']}", "missing": [prefix] if result.get("missing") else []}
 
 
 def combine(rows: Sequence[dict]) -> dict:
-    """All sub-checks together: reproduced only when every measured one is and none is missing."""
+    """All sub-checks together: reproduced only when every measured one is and none is missing;
+    the measured ones one line each, then one line naming everything missing."""
     verdicts = [r["verdict"] for r in rows]
-    if any(v == "not yet measured" for v in verdicts):
-        verdict = "not yet measured" if all(v == "not yet measured" for v in verdicts) else "partly measured: " + (
+    if NOT_MEASURED in verdicts:
+        verdict = NOT_MEASURED if all(v == NOT_MEASURED for v in verdicts) else "partly measured: " + (
             "none reproduced" if "reproduced" not in verdicts else "some reproduced")
     else:
         verdict = "reproduced" if all(v == "reproduced" for v in verdicts) else (
             "not reproduced" if "reproduced" not in verdicts else "partly reproduced")
-    measured = [r["ours"] for r in rows if r["verdict"] != "not yet measured"]
-    missing = [r["ours"] for r in rows if r["verdict"] == "not yet measured"]
+    lines = [r["ours"] for r in rows if r["verdict"] != NOT_MEASURED]
+    missing = list(dict.fromkeys(m for r in rows if r["verdict"] == NOT_MEASURED for m in r.get("missing", [])))
     if missing:
-        # one line for what is missing: the tasks (or variants) without their runs
-        where = [w for m in missing for w in _missing_names(m)]
-        measured.append("no stored run for: " + ", ".join(dict.fromkeys(where)))
-    return {"ours": "<br>".join(measured), "verdict": verdict}
+        lines.append("no stored run for: " + ", ".join(missing))
+    return {"ours": "<br>".join(lines), "verdict": verdict, "missing": missing}
 
 
 FIG3_ENVS = ("PP-N2-v0", "PP-N3-v0", "PP-N4-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")
@@ -102,7 +104,7 @@ QUALITATIVE = "qualitative: judged on the figure's page"
 
 
 def _per_env(check, df, envs, a, b, last):
-    return combine([{**r, "ours": f"{e}: " + r["ours"]} for e in envs for r in [check(df, e, a, b, last)]])
+    return combine([_labelled(e, check(df, e, a, b, last)) for e in envs])
 
 
 def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> pd.DataFrame:
@@ -120,8 +122,7 @@ def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, 
         add(f"{scheme} outperforms MADDPG on every task except PP N=4", "Fig. 3 (a), (b), (d)-(f)",
             _per_env(beats, df, not_n4, scheme, "MADDPG", last))
     add("On PP N=4, DIAL, TarMAC and ATOC gain nothing over MADDPG", "Fig. 3 (c)",
-        combine([{**r, "ours": f"{a}: " + r["ours"]} for a in ("DIAL", "TarMAC", "ATOC")
-                 for r in [similar(df, "PP-N4-v0", a, "MADDPG", last)]]))
+        combine([_labelled(a, similar(df, "PP-N4-v0", a, "MADDPG", last)) for a in ("DIAL", "TarMAC", "ATOC")]))
     for e in envs:
         add(f"IS outperforms every other scheme on {e}", "Fig. 3", combine([beats(df, e, "IS", b, last) for b in BASELINES]))
     add("The imagined trajectories are plans that change when messages arrive", "Fig. 5",
@@ -130,10 +131,9 @@ def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, 
         {"ours": "see the attention weights on the Fig. 5 page", "verdict": QUALITATIVE})
     fig4 = ("PP-N4-v0", "TJ-N3-v0")
     add("H = 7 trains more slowly than H = 3 and H = 5 (first half of the budget)", "Fig. 4 (a), (b)",
-        combine([{**r, "ours": f"{e}: " + r["ours"]} for e in fig4 for r in [_slower(df, e, "IS (H=7)", ("IS (H=3)", "IS"))]]))
+        combine([_labelled(e, _slower(df, e, "IS (H=7)", ("IS (H=3)", "IS"))) for e in fig4]))
     add("IS with any H in {3, 5, 7} ends above MADDPG", "Fig. 4 (a), (b)",
-        combine([{**r, "ours": f"{e}: " + r["ours"]} for e in fig4 for lab in ("IS (H=3)", "IS", "IS (H=7)")
-                 for r in [beats(df, e, lab, "MADDPG", last)]]))
+        combine([_labelled(e, beats(df, e, lab, "MADDPG", last)) for e in fig4 for lab in ("IS (H=3)", "IS", "IS (H=7)")]))
     add("IS with attention outperforms IS with averaged steps", "Fig. 4 (a), (b)",
         _per_env(beats, df, fig4, "IS", "IS (no attention)", last))
     add("On PP N=4, IS without attention trains faster than MADDPG but ends at a similar return", "Fig. 4 (a)",
@@ -145,10 +145,10 @@ def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, 
         if attention is not None and name in attention.index:
             add(claim, "Table 1", largest_weights(attention.loc[name], top))
         else:
-            add(claim, "Table 1", {"ours": "no stored run", "verdict": "not yet measured"})
+            add(claim, "Table 1", _missing([f"IS on {name}"]))
     for e in ("PP-N2-v0", "PP-N3-v0"):
         add(f"IS outperforms MADDPG-p on {e}", "Fig. 6", beats(df, e, "IS", "MADDPG-p", last))
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows).drop(columns="missing")
 
 
 #: How much the two largest average attention weights must exceed every other one before they
@@ -182,9 +182,9 @@ def _slower(df: pd.DataFrame, env: str, slow: str, fast: Sequence[str]) -> dict:
     for f in fast:
         xf = early(f)
         if xs is None or xf is None:
-            parts.append({"ours": f"no stored run of {slow if xs is None else f}", "verdict": "not yet measured"})
+            parts.append(_missing([slow if xs is None else f]))
             continue
         d, lo, hi = difference_ci(xf, xs)
         parts.append({"ours": f"{f} minus {slow} over the first half: {d:.2f} [{lo:.2f}, {hi:.2f}]",
-                      "verdict": "reproduced" if lo > 0 else "not reproduced"})
+                      "verdict": "reproduced" if lo > 0 else "not reproduced", "missing": []})
     return combine(parts)

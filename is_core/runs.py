@@ -103,6 +103,11 @@ def find_runs(root: str | Path) -> list[Path]:
     return sorted(p.parent for p in root.rglob("metrics.csv") if (p.parent / "config.json").exists())
 
 
+def reached_total_steps(metrics, total_steps: int) -> bool:
+    """A run's metrics (from :func:`load_metrics`) reach ``total_steps``: the run finished."""
+    return len(metrics) > 0 and int(metrics["step"].max()) >= total_steps
+
+
 def load_all_metrics(root: str | Path, complete_only: bool = True):
     """Concatenated metrics of every run below ``root``, with a ``run`` column (folder name)
     and the config fields ``horizon`` and ``attention`` (to tell ablations apart).
@@ -115,7 +120,7 @@ def load_all_metrics(root: str | Path, complete_only: bool = True):
     for run in find_runs(root):
         df = load_metrics(run)
         cfg = load_config(run)
-        if complete_only and (df.empty or int(df["step"].max()) < cfg.total_steps):
+        if complete_only and not reached_total_steps(df, cfg.total_steps):
             continue
         df["run"] = run.name
         df["horizon"] = cfg.horizon

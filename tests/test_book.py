@@ -141,6 +141,7 @@ def test_reproduction_table_lists_every_claim(book):
         assert f"<td><p>{k}</p></td>" in page, f"claim {k} is not listed"
     computed = (book["html"] / "book" / "executed" / "reproduction.html").read_text(encoding="utf-8")
     assert "<table" in computed and "verdict" in computed
+    assert computed.count("<tr") >= 23, "the computed table needs a header and one row per claim"
     # every claim gets a verdict, measured or not
     assert sum(computed.count(v) for v in ("not yet measured", "reproduced", "qualitative")) >= 22
 
