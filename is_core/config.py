@@ -65,6 +65,28 @@ class TrainConfig:
     predictor_hidden: tuple = _f((128, 64, 128), "hidden sizes of the observation predictor f_o (code 128-64-128)")
     action_predictor_hidden: tuple = _f((128, 128), "hidden sizes of the action predictor f_a")
     dial_sigma: float = _f(2.0, "DIAL: std of the channel noise added to the message logits in training")
+    # ---- how the update is done: the paper's reading (defaults) or the authors' code (preset "authors";
+    #      ../shared/testdata/AUTHORS_UPDATE.md, checked number by number in tests/test_authors_parity.py)
+    init: str = _f("torch", "initialisation of every linear layer: torch (PyTorch's default, uniform +-1/sqrt(fan_in) weights and biases) or glorot (glorot-uniform kernels, zero biases: TensorFlow's tf.layers.dense default, the authors' code)")
+    critic: str = _f("joint", "critic architecture: joint (one MLP on all observations and actions) or own_others (the authors' two branches, relu(L1[o_i, a_i]) and relu(L2[o_-i, a_-i]), merged by one hidden layer)")
+    actor_loss_actions: str = _f("replay", "the other agents' actions inside Q_i of the actor loss: replay (stored actions, eq. 10 as written) or policy (every agent's current policy action, as the authors' code)")
+    per_agent_gradients: bool = _f(False, "True: each agent's actor and action-predictor parameters get the gradient of that agent's own loss only, and every sender's message parameters get one Adam step per receiver's actor loss, each with its own Adam state (the authors' N optimizers); False: one summed loss with eq. 11's 1/N over receivers")
+    adam_epsilon: str = _f("torch", "where Adam's epsilon goes: torch (eps added to the bias-corrected sqrt(v_hat)) or tensorflow (eps added to sqrt(v) before the bias correction, TF's ApplyAdam)")
+    target_message: str = _f("target", "message read by the target policy at o^{t+1}: target (m^t recomputed by the target networks from o^t, a^t, m^{t-1}) or authors (the online recomputed m^{t-1}, no second rollout, as the authors' code)")
+    recompute_action: str = _f("previous", "action fed to the recomputation of m^{t-1} at update time: previous (a^{t-1}, what was sent) or current (a^t, the authors' slip)")
+    reset_stored_message: bool = _f(True, "zero the stored m^{t-2} at an episode start; False keeps the authors' slip (the t = 1 row carries the message of step T-2 of the previous episode)")
+    store_first_step: bool = _f(True, "store the first transition of every episode; False as the authors' code (it skips the row of t = 0)")
+    warmup_messages: str = _f("computed", "messages during the random warm-up: computed (the scheme sends as usual) or zero (the authors' code sets them to 0)")
+    update_after: typing.Optional[int] = _f(None, "stored rows per seed before the first gradient step; None: batch_size (a full batch without repeats); the authors' code updates from the first episode end on (1)")
+    updates_per_episode: str = _f("fraction", "gradient steps per ended episode: fraction (episode_length / update_every, the remainder carried over) or ceil (the authors' `for j in range(ep_len): if j % update_every == 0`, 13 per 50-step episode)")
+    # ---- IS / ITGM details of the authors' code
+    imagination_gradient: bool = _f(False, "IS: let the actor loss reach the policy and predictor weights through the imagined trajectory (the authors' code: only the policy's inputs inside the rollout are stop-gradient); False: the whole rollout is stop-gradient")
+    first_step_action: str = _f("executed", "IS: action of step k = 0 in the attention's keys and values: executed (a^t) or policy (pi_i(o^t, m^{t-1}), the authors' code)")
+    action_predictor_heads: str = _f("others", "IS: the action predictor f_a: others (one network predicting the N-1 other agents' actions, eq. 2) or authors (N separate heads on o_i, head h predicting the h-th other agent; the last head has no target; all N feed f_o)")
+    action_predictor_target: str = _f("replay", "IS: target of the action predictor's loss (eq. 12): replay (the others' stored actions) or policy (their current policy actions on o^t with the recomputed messages, not stop-gradient, as the authors' code)")
+    rollout_action_input: str = _f("imagined", "IS: observation the action predictor reads at imagined steps: imagined (o_hat_k) or true (always the true o_i^t, the authors' code)")
+    observation_predictor_output: str = _f("linear", "IS: output activation of the observation predictor f_o: linear or tanh (the authors' code)")
+    predictor_loss_reduction: str = _f("mean", "IS: reduction of the observation predictor's loss (eq. 13) over the batch: mean, or sum (the authors' per-sample vector loss masked by 1 - done, whose gradient is batch_size times the mean's)")
     # ---- machinery
     device: str = _f("cpu", "torch device, e.g. cpu or cuda")
     threads: typing.Optional[int] = _f(None, "torch intra-op threads; None leaves torch's default")
@@ -146,6 +168,44 @@ class TrainConfig:
             need(len(getattr(self, name)) >= 1 and all(h >= 1 for h in getattr(self, name)), name, "give one or more layer sizes >= 1")
         need(self.checkpoint_every % self.eval_every == 0, "checkpoint_every", f"must be a multiple of eval_every ({self.eval_every}) so a resumed run logs the same evaluations")
         need(self.threads is None or self.threads >= 1, "threads", "None or an integer >= 1")
+        need(self.update_after is None or self.update_after >= 1, "update_after", "None (= batch_size) or an integer >= 1")
+        for name, allowed in CHOICES.items():
+            need(getattr(self, name) in allowed, name, f"allowed: {', '.join(allowed)}")
+
+    @property
+    def min_replay_rows(self) -> int:
+        """Stored rows per seed before the first gradient step (``update_after``, default ``batch_size``)."""
+        return self.batch_size if self.update_after is None else self.update_after
+
+
+#: the allowed values of every field that is a choice (checked by :meth:`TrainConfig.resolve`)
+CHOICES: dict[str, tuple[str, ...]] = {
+    "init": ("torch", "glorot"),
+    "critic": ("joint", "own_others"),
+    "actor_loss_actions": ("replay", "policy"),
+    "adam_epsilon": ("torch", "tensorflow"),
+    "target_message": ("target", "authors"),
+    "recompute_action": ("previous", "current"),
+    "warmup_messages": ("computed", "zero"),
+    "updates_per_episode": ("fraction", "ceil"),
+    "first_step_action": ("executed", "policy"),
+    "action_predictor_heads": ("others", "authors"),
+    "action_predictor_target": ("replay", "policy"),
+    "rollout_action_input": ("imagined", "true"),
+    "observation_predictor_output": ("linear", "tanh"),
+    "predictor_loss_reduction": ("mean", "sum"),
+}
+
+#: every field that the "authors" preset changes from the paper's reading, with the authors' value
+#: (../shared/testdata/AUTHORS_UPDATE.md; the book's page "Matching the authors' code")
+AUTHORS_UPDATE: dict[str, Any] = {
+    "init": "glorot", "critic": "own_others", "actor_loss_actions": "policy", "per_agent_gradients": True,
+    "adam_epsilon": "tensorflow", "target_message": "authors", "recompute_action": "current",
+    "reset_stored_message": False, "store_first_step": False, "warmup_messages": "zero", "update_after": 1,
+    "updates_per_episode": "ceil", "imagination_gradient": True, "first_step_action": "policy",
+    "action_predictor_heads": "authors", "action_predictor_target": "policy", "rollout_action_input": "true",
+    "observation_predictor_output": "tanh", "predictor_loss_reduction": "sum",
+}
 
 
 def _convert(name: str, value: Any, hint: Any) -> Any:
@@ -204,6 +264,9 @@ PRESETS: dict[str, TrainConfig] = {
     "tiny": TrainConfig(total_steps=2_000, warmup_steps=500, eval_every=1_000, checkpoint_every=1_000,
                         buffer_size=5_000, batch_size=32, eval_episodes=2, progress=False),
 }
+# The authors' code, detail by detail (AUTHORS_UPDATE), with the book's denser evaluation: the
+# update that tests/test_authors_parity.py checks against the recording of their TensorFlow graph.
+PRESETS["authors"] = dataclasses.replace(PRESETS["book"], **AUTHORS_UPDATE)
 # The notebooks' default (CI) runs: the tiny budget with small networks, so that every figure
 # notebook trains what it draws in seconds; the book and full profiles use "book"/"paper".
 PRESETS["smoke"] = dataclasses.replace(PRESETS["tiny"], total_steps=1_000, threads=1, hidden=(32, 32), predictor_hidden=(32, 32),

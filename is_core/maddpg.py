@@ -17,15 +17,24 @@ import copy
 import torch
 from torch import nn
 
-from .nn import StackedMLP, member_generators
+from .nn import StackedLinear, StackedMLP, member_generators, reinitialise, stacked_linear
+from .optim import TFAdam
 from .schemes import scheme_class
-from .schemes.base import SchemeContext, all_agents
+from .schemes.base import SchemeContext, all_agents, gather_others, others_index
 
 
 #: Options of every Adam of the learner. ``foreach=True`` (a few multi-tensor kernels instead of
 #: a loop over the parameters) gives bitwise the same steps as torch's default CPU loop;
 #: ``{"fused": True}`` is faster still but rounds differently (about 1 ulp).
 ADAM_OPTIONS: dict = {"foreach": True}
+
+
+def make_adam(params, lr: float, epsilon: str = "torch") -> torch.optim.Optimizer:
+    """The learner's Adam: PyTorch's (``epsilon="torch"``, with :data:`ADAM_OPTIONS`) or
+    TensorFlow's epsilon form (``epsilon="tensorflow"``, :class:`is_core.optim.TFAdam`)."""
+    if epsilon == "tensorflow":
+        return TFAdam(params, lr=lr)
+    return torch.optim.Adam(params, lr=lr, **ADAM_OPTIONS)
 
 
 # ----------------------------------------------------------------------------- losses
@@ -100,23 +109,56 @@ class Agents(nn.Module):
 
 
 class Critics(nn.Module):
-    """Stacked centralized critics ``Q_i(o_1..o_N, a_1..a_N)``."""
+    """Stacked centralized critics ``Q_i(o_1..o_N, a_1..a_N)``.
+
+    ``critic="joint"``: one MLP on every observation and action (``hidden`` layers).
+    ``critic="own_others"`` (the authors' code): ``relu(L1 [o_i, a_i])`` and
+    ``relu(L2 [o_-i, a_-i])`` (the other agents' observations in index order, then their actions),
+    both ``hidden[0]`` wide, concatenated and merged by the remaining hidden layers into ``Q``.
+    """
 
     def __init__(self, ctx: SchemeContext):
         super().__init__()
         n, o, a = ctx.n_agents, ctx.obs_dim, ctx.action_dim
-        self.q = StackedMLP(ctx.n_seeds, n, n * (o + a), ctx.config.hidden, 1, "none")
-        self.q.reset_parameters(member_generators(ctx.seeds, stream=2))
+        cfg = ctx.config
+        self.structure = cfg.critic
+        if self.structure == "own_others":
+            h = cfg.hidden[0]
+            self.own = StackedLinear(ctx.n_seeds, n, o + a, h)
+            self.others = StackedLinear(ctx.n_seeds, n, (n - 1) * (o + a), h)
+            self.merge = StackedMLP(ctx.n_seeds, n, 2 * h, cfg.hidden[1:], 1, "none")
+            gens = member_generators(ctx.seeds, stream=2)
+            for layer in (self.own, self.others, *self.merge.layers):
+                layer.reset_parameters(gens)
+            self.register_buffer("others_idx", others_index(n), persistent=False)
+        else:
+            self.q = StackedMLP(ctx.n_seeds, n, n * (o + a), cfg.hidden, 1, "none")
+            self.q.reset_parameters(member_generators(ctx.seeds, stream=2))
 
     def forward(self, obs: torch.Tensor, joint_act: torch.Tensor, *, detach_weights: bool = False) -> torch.Tensor:
         """``obs[S,N,B,O]`` and joint actions ``[S,1 or N,B,N*A]`` -> ``Q[S,N,B,1]``.
 
         ``detach_weights=True``: the critics as fixed functions of their input (the gradient
         reaches ``joint_act``, never the critics' weights), as the actor loss uses them."""
+        if self.structure == "own_others":
+            return self._two_branch(obs, joint_act, detach_weights)
         joint_obs = all_agents(obs)
         if joint_act.shape[1] != 1:
             joint_obs = joint_obs.expand(-1, joint_act.shape[1], -1, -1)
         return self.q(torch.cat([joint_obs, joint_act], dim=-1), detach_weights=detach_weights)
+
+    def _two_branch(self, obs: torch.Tensor, joint_act: torch.Tensor, detach_weights: bool) -> torch.Tensor:
+        s, n, b, _ = obs.shape
+        acts = joint_act.reshape(s, joint_act.shape[1], b, n, -1).expand(s, n, b, n, -1).transpose(2, 3)  # [S,N(member),N(slot),B,A]
+        members = torch.arange(n, device=obs.device)
+        own_act = acts[:, members, members]                                            # [S,N,B,A]
+        other_act = acts[:, members.unsqueeze(1), self.others_idx]                       # [S,N,N-1,B,A]
+        other_act = other_act.permute(0, 1, 3, 2, 4).reshape(s, n, b, -1)
+        w = (lambda t: t.detach()) if detach_weights else (lambda t: t)
+        h_own = torch.relu(stacked_linear(torch.cat([obs, own_act], -1), w(self.own.weight), w(self.own.bias)))
+        others_in = torch.cat([gather_others(obs, self.others_idx), other_act], -1)
+        h_others = torch.relu(stacked_linear(others_in, w(self.others.weight), w(self.others.bias)))
+        return self.merge(torch.cat([h_own, h_others], -1), detach_weights=detach_weights)
 
 
 class MADDPG(nn.Module):
@@ -128,14 +170,25 @@ class MADDPG(nn.Module):
         self.ctx, self.cfg = ctx, cfg
         self.agents = Agents(ctx)
         self.critics = Critics(ctx)
+        if cfg.init != "torch":  # every linear layer of the learner, each from its own per-seed stream
+            reinitialise(self.agents, ctx.seeds, cfg.init, stream=1000)
+            reinitialise(self.critics, ctx.seeds, cfg.init, stream=2000)
         self.target_agents = copy.deepcopy(self.agents).requires_grad_(False)
         self.target_critics = copy.deepcopy(self.critics).requires_grad_(False)
         scheme = self.agents.scheme
-        adam = dict(ADAM_OPTIONS)
-        self.actor_optimizer = torch.optim.Adam(list(self.agents.actor.parameters()) + scheme.actor_parameters(), lr=cfg.actor_lr, **adam)
-        self.critic_optimizer = torch.optim.Adam(self.critics.parameters(), lr=cfg.critic_lr, **adam)
+        eps = cfg.adam_epsilon
+        message_params = scheme.actor_parameters()
+        if cfg.per_agent_gradients:
+            # the authors' N actor optimisers: agent i's own policy, and (all of) the message
+            # parameters once per receiver i, each receiver with its own Adam state
+            self.actor_optimizer = make_adam(self.agents.actor.parameters(), cfg.actor_lr, eps)
+            self.message_optimizers = [make_adam(message_params, cfg.actor_lr, eps) for _ in range(ctx.n_agents)] if message_params else []
+        else:
+            self.actor_optimizer = make_adam(list(self.agents.actor.parameters()) + message_params, cfg.actor_lr, eps)
+            self.message_optimizers = []
+        self.critic_optimizer = make_adam(self.critics.parameters(), cfg.critic_lr, eps)
         aux = scheme.auxiliary_parameters()
-        self.aux_optimizer = torch.optim.Adam(aux, lr=cfg.predictor_lr, **adam) if aux else None
+        self.aux_optimizer = make_adam(aux, cfg.predictor_lr, eps) if aux else None
         self._compiled_losses = None
         self._online = [p for p in list(self.agents.parameters()) + list(self.critics.parameters())]
         self._target = [p for p in list(self.target_agents.parameters()) + list(self.target_critics.parameters())]
@@ -145,28 +198,44 @@ class MADDPG(nn.Module):
         return self.agents.scheme
 
     def recompute_messages(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict]:
-        """``m^{t-1}`` from the stored ``o^{t-1}, a^{t-1}, m^{t-2}`` with the current parameters (zero at t = 0)."""
-        m_prev, extras = self.agents.send(b["obs_prev"], b["act_prev"], b["msg_pp"], training=True)
+        """``m^{t-1}`` from the stored ``o^{t-1}, a^{t-1}, m^{t-2}`` with the current parameters (zero at t = 0).
+
+        ``recompute_action="current"`` feeds ``a^t`` in place of ``a^{t-1}`` (the authors' slip)."""
+        act = b["act"] if self.cfg.recompute_action == "current" else b["act_prev"]
+        m_prev, extras = self.agents.send(b["obs_prev"], act, b["msg_pp"], training=True)
         return m_prev * (1.0 - b["first"]), extras
 
     def losses(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Every loss of one gradient step on the member-major batch ``b`` (see :func:`to_members`);
         each loss is ``[S, N]``, one value per member."""
-        n = self.ctx.n_agents
+        cfg, n = self.cfg, self.ctx.n_agents
         m_prev, _ = self.recompute_messages(b)
         with torch.no_grad():
-            m_t, _ = self.target_agents.send(b["obs"], b["act"], m_prev.detach(), training=True)
-            next_act = self.target_agents.policy(b["next_obs"], m_t)
+            if cfg.target_message == "authors":  # the target policy reads the online m^{t-1}
+                m_next = m_prev.detach()
+            else:
+                m_next, _ = self.target_agents.send(b["obs"], b["act"], m_prev.detach(), training=True)
+            next_act = self.target_agents.policy(b["next_obs"], m_next)
             next_q = self.target_critics(b["next_obs"], all_agents(next_act))
-            y = td_target(b["reward"], b["done"], next_q, self.cfg.gamma)
+            y = td_target(b["reward"], b["done"], next_q, cfg.gamma)
         q = self.critics(b["obs"], all_agents(b["act"]))
         out = {"critic_loss": critic_loss(q, y)}
-        received = scale_gradient(m_prev, 1.0 / n) if self.scheme.differentiable else m_prev.detach()
+        if self.scheme.differentiable:
+            received = m_prev if cfg.per_agent_gradients else scale_gradient(m_prev, 1.0 / n)
+        else:
+            received = m_prev.detach()
         own = self.agents.policy(b["obs"], received)
         # the actor loss trains the actors only: the critics' weights are constants here
-        q_pi = self.critics(b["obs"], joint_actions_with_own(b["act"], own), detach_weights=True)
+        if cfg.actor_loss_actions == "policy":
+            # every agent's current action; with one summed loss the others' are constants for member i
+            joint = all_agents(own) if cfg.per_agent_gradients else joint_actions_with_own(own.detach(), own)
+        else:
+            joint = joint_actions_with_own(b["act"], own)
+        q_pi = self.critics(b["obs"], joint, detach_weights=True)
         out["actor_loss"] = actor_loss(q_pi)
-        aux = self.scheme.auxiliary_loss(b, policy=self.agents.policy, critic=self.critics, messages_prev=m_prev.detach())
+        policy_actions = own if cfg.per_agent_gradients else own.detach()
+        aux = self.scheme.auxiliary_loss(b, policy=self.agents.policy, critic=self.critics, messages_prev=m_prev.detach(),
+                                         policy_actions=policy_actions)
         if aux is not None:
             out["auxiliary_loss"], metrics = aux
             out.update(metrics)
@@ -193,6 +262,8 @@ class MADDPG(nn.Module):
         gradients, bit for bit, from one traversal of the graph instead of three.
         """
         b = to_members(batch)
+        if self.cfg.per_agent_gradients:
+            return self._update_per_agent(b)
         optimizers = [o for o in (self.critic_optimizer, self.actor_optimizer, self.aux_optimizer) if o is not None]
         if self.single_backward:
             params = [p for o in optimizers for g in o.param_groups for p in g["params"]]
@@ -215,9 +286,72 @@ class MADDPG(nn.Module):
         polyak_update(self._target, self._online, self.cfg.polyak)
         return {k: v.detach() for k, v in out.items() if torch.is_tensor(v)}
 
+    def _update_per_agent(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The authors' update (``per_agent_gradients``): every gradient from the weights before the
+        step, each agent's parameters moved by its own loss only, then all Adam steps, then polyak.
+
+        Their code has one Adam per (agent, network). Elementwise Adams over stacked members are
+        the same thing, so one optimiser serves a network of all agents, provided agent ``i``'s
+        slice gets the gradient of agent ``i``'s loss alone: agent ``j``'s actor loss reaches agent
+        ``i``'s policy too (through ``Q_j``'s input ``mu_i`` and through ``i``'s recomputed message),
+        and the authors never apply that part. The message parameters are in every agent's actor
+        optimiser there, so they take one Adam step per receiver ``l`` with the gradient of
+        ``l``'s actor loss and ``l``'s own Adam state. Per-agent gradients come from one batched
+        backward pass (``is_grads_batched``: a vmap over the one-hot output gradients)."""
+        out = self.losses(b)
+        message_grads = self.per_agent_gradients(out)
+        self.critic_optimizer.step()
+        self.actor_optimizer.step()
+        if self.aux_optimizer is not None:
+            self.aux_optimizer.step()
+        message_params = self.scheme.actor_parameters()
+        for opt, grads in zip(self.message_optimizers, message_grads):  # one step per receiver, in agent order
+            _set_grads(message_params, grads)
+            opt.step()
+        polyak_update(self._target, self._online, self.cfg.polyak)
+        return {k: v.detach() for k, v in out.items() if torch.is_tensor(v)}
+
+    def per_agent_gradients(self, out: dict[str, torch.Tensor]) -> list[list[torch.Tensor]]:
+        """Sets ``.grad`` of every critic, actor and auxiliary parameter as :meth:`_update_per_agent`
+        describes, from the losses ``out`` of :meth:`losses`; returns the message parameters'
+        gradients per receiver, ``grads[l][k]`` for receiver ``l`` and ``scheme.actor_parameters()[k]``."""
+        n = self.ctx.n_agents
+        scheme = self.scheme
+        aux_groups = scheme.auxiliary_loss_groups() if self.aux_optimizer is not None else []
+        # separable losses (agent i's loss touches only agent i's parameters): one plain backward
+        shared = [(out["critic_loss"], list(self.critics.parameters()))]
+        shared += [(out[k], ps) for k, ps, per_agent in aux_groups if not per_agent]
+        params = [p for _, ps in shared for p in ps]
+        _set_grads(params, torch.autograd.grad(sum(l.sum() for l, _ in shared), params, allow_unused=True, retain_graph=True))
+        # per-agent losses: row l of the batched backward is d(loss of agent l)/d(parameters)
+        message_params = scheme.actor_parameters() if self.message_optimizers else []
+        rows = [(out["actor_loss"], list(self.agents.actor.parameters()))]
+        rows += [(out[k], ps) for k, ps, per_agent in aux_groups if per_agent]
+        outputs = torch.stack([loss[:, l].sum() for loss, _ in rows for l in range(n)])
+        inputs = list(dict.fromkeys([p for _, ps in rows for p in ps] + message_params))
+        eye = torch.eye(len(outputs), device=outputs.device, dtype=outputs.dtype)
+        grads = torch.autograd.grad(outputs, inputs, grad_outputs=eye, is_grads_batched=True, allow_unused=True)
+        batched = {id(p): g for p, g in zip(inputs, grads)}
+        agents = torch.arange(n, device=outputs.device)
+        for r, (_, ps) in enumerate(rows):
+            for p in ps:  # agent l's slice (axis 1) from row r * n + l
+                g = batched[id(p)]
+                p.grad = torch.zeros_like(p) if g is None else g[r * n + agents, :, agents].transpose(0, 1).contiguous()
+        zeros = lambda p: torch.zeros_like(p)
+        return [[zeros(p) if batched[id(p)] is None else batched[id(p)][l] for p in message_params] for l in range(len(self.message_optimizers))]
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        """Every optimiser by name (for checkpoints)."""
+        named = {"actor_optimizer": self.actor_optimizer, "critic_optimizer": self.critic_optimizer, "aux_optimizer": self.aux_optimizer}
+        named.update({f"message_optimizer_{l}": o for l, o in enumerate(self.message_optimizers)})
+        return {k: v for k, v in named.items() if v is not None}
+
     @property
     def single_backward(self) -> bool:
-        return SINGLE_BACKWARD and self.scheme.name in SINGLE_BACKWARD_SCHEMES
+        # with a differentiable rollout or the policies as eq. 12's target, the losses reach each
+        # other's parameter groups, so each group needs its own backward pass
+        crossing = self.cfg.imagination_gradient or self.cfg.action_predictor_target == "policy"
+        return SINGLE_BACKWARD and self.scheme.name in SINGLE_BACKWARD_SCHEMES and not crossing
 
     @property
     def compile_mode(self) -> str | None:

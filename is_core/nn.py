@@ -35,16 +35,29 @@ class StackedLinear(nn.Module):
         self.weight = nn.Parameter(torch.empty(n_seeds, n_agents, in_features, out_features))
         self.bias = nn.Parameter(torch.empty(n_seeds, n_agents, 1, out_features)) if bias else None
 
-    def reset_parameters(self, generators: Sequence[torch.Generator]) -> None:
-        """Draw every seed's slice from ``generators[s]`` (on CPU, then copied to the device)."""
-        bound = 1.0 / math.sqrt(self.in_features) if self.in_features > 0 else 0.0
+    def reset_parameters(self, generators: Sequence[torch.Generator], init: str = "torch") -> None:
+        """Draw every seed's slice from ``generators[s]`` (on CPU, then copied to the device).
+
+        ``init="torch"``: :class:`torch.nn.Linear`'s default (weights and biases uniform in
+        ``+-1/sqrt(fan_in)``); ``init="glorot"``: glorot-uniform weights in
+        ``+-sqrt(6 / (fan_in + fan_out))`` and zero biases (TensorFlow's ``tf.layers.dense``).
+        """
+        if init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {init!r}")
+        if init == "glorot":
+            bound = math.sqrt(6.0 / (self.in_features + self.out_features))
+        else:
+            bound = 1.0 / math.sqrt(self.in_features) if self.in_features > 0 else 0.0
         with torch.no_grad():
             for s, g in enumerate(generators):
                 w = torch.rand(self.n_agents, self.in_features, self.out_features, generator=g, dtype=torch.float64)
                 self.weight[s].copy_((2 * w - 1) * bound)
                 if self.bias is not None:
-                    b = torch.rand(self.n_agents, 1, self.out_features, generator=g, dtype=torch.float64)
-                    self.bias[s].copy_((2 * b - 1) * bound)
+                    if init == "glorot":
+                        self.bias[s].zero_()
+                    else:
+                        b = torch.rand(self.n_agents, 1, self.out_features, generator=g, dtype=torch.float64)
+                        self.bias[s].copy_((2 * b - 1) * bound)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x[S, N or 1, B, in] -> [S, N, B, out]`` (more batch axes after ``B`` are allowed)."""
@@ -52,6 +65,19 @@ class StackedLinear(nn.Module):
 
     def extra_repr(self) -> str:
         return f"members=[{self.n_seeds}, {self.n_agents}], in={self.in_features}, out={self.out_features}, bias={self.bias is not None}"
+
+
+#: the initialisations :meth:`StackedLinear.reset_parameters` knows (the config field ``init``)
+INITS = ("torch", "glorot")
+
+
+def reinitialise(module: nn.Module, seeds: Sequence[int], init: str, stream: int) -> None:
+    """Re-draw every :class:`StackedLinear` inside ``module`` with ``init``, each layer from its own
+    per-seed stream (numbered by its position in ``module``), so that a seed's weights do not
+    depend on the other seeds stacked with it."""
+    layers = [m for m in module.modules() if isinstance(m, StackedLinear)]
+    for k, layer in enumerate(layers):
+        layer.reset_parameters(member_generators(seeds, stream + k), init=init)
 
 
 _ACTIVATIONS = {"relu": torch.relu, "tanh": torch.tanh, "none": None, "sigmoid": torch.sigmoid}

@@ -170,6 +170,7 @@ class Trainer:
         self.act_prev = obs.new_zeros(s, n, b, a)       # a^{t-1}
         self.msg_pp = obs.new_zeros(s, n, b, d)         # m^{t-2}
         self.first = obs.new_ones(s, 1, b, 1)           # t == 0
+        self.episode_t = 0                              # t of the current episodes (all envs step in lockstep)
         self.episode_return = obs.new_zeros(s, b)
         self.pending_updates = 0.0
 
@@ -177,15 +178,16 @@ class Trainer:
         s = len(self.cfg.seeds)
         # on the training device: adding a loss in never waits for the device (read once per evaluation)
         z = lambda: torch.zeros(s, dtype=torch.float64, device=self.device)
-        self.acc = {"return_sum": z(), "return_count": z(), "critic_loss": z(), "actor_loss": z(), "auxiliary_loss": z(), "n": 0}
+        self.acc = {"return_sum": z(), "return_count": z(), "critic_loss": z(), "actor_loss": z(), "auxiliary_loss": z(),
+                    "q_mean": z(), "n": 0}
 
     def state_dict(self) -> dict:
         return {
             "learner": self.learner.state_dict(),
-            "optimizers": {k: getattr(self.learner, k).state_dict() for k in ("actor_optimizer", "critic_optimizer", "aux_optimizer") if getattr(self.learner, k) is not None},
+            "optimizers": {k: o.state_dict() for k, o in self.learner.optimizers().items()},
             "replay": self.replay.state_dict(),
             "envs": self.envs.get_state(),
-            "loop": {k: getattr(self, k) for k in ("obs", "received", "obs_prev", "act_prev", "msg_pp", "first", "episode_return", "pending_updates", "step", "updates", "wall_time")},
+            "loop": {k: getattr(self, k) for k in ("obs", "received", "obs_prev", "act_prev", "msg_pp", "first", "episode_t", "episode_return", "pending_updates", "step", "updates", "wall_time")},
             "acc": self.acc,
             "generators": {"noise": [g.get_state() for g in self.noise_gens], "sample": [g.get_state() for g in self.sample_gens]},
             "metrics": self.metrics,
@@ -194,8 +196,9 @@ class Trainer:
 
     def load(self, state: dict) -> None:
         self.learner.load_state_dict(state["learner"])
+        optimizers = self.learner.optimizers()
         for k, v in state["optimizers"].items():
-            getattr(self.learner, k).load_state_dict(v)
+            optimizers[k].load_state_dict(v)
         self.replay.load_state_dict(state["replay"])
         self.envs.set_state(state["envs"])
         for k, v in state["loop"].items():
@@ -218,34 +221,50 @@ class Trainer:
         """One step of every training environment; stores the rows; returns ``done[S, E]``."""
         cfg, s = self.cfg, len(self.cfg.seeds)
         n, e, a = self.ctx.n_agents, self.cfg.num_envs, self.ctx.action_dim
-        if self.step < cfg.warmup_steps:
+        warmup = self.step < cfg.warmup_steps
+        if warmup:
             act = torch.stack([2 * torch.rand(n, e, a, generator=g, device=self.device) - 1 for g in self.noise_gens])
         else:
             act = self._policy(self.obs, self.received)
             if cfg.exploration_sigma > 0:
                 noise = torch.stack([torch.randn(n, e, a, generator=g, device=self.device) for g in self.noise_gens])
                 act = (act + cfg.exploration_sigma * noise).clamp(-1.0, 1.0)
-        msg = self._send(self.obs, act, self.received)
+        if warmup and cfg.warmup_messages == "zero":  # the authors' warm-up sends nothing
+            msg = torch.zeros_like(self.received)
+        else:
+            msg = self._send(self.obs, act, self.received)
         next_obs, reward, term, trunc, final = self.envs.step(_to_env(act))
         t = lambda x: x.transpose(1, 2)  # member-major [S,N,E,F] -> replay rows [S,E,N,F]
-        self.replay.add(obs_prev=t(self.obs_prev), act_prev=t(self.act_prev), msg_pp=t(self.msg_pp), first=self.first[:, 0],
-                        obs=t(self.obs), act=t(act), msg_prev=t(self.received), reward=reward, next_obs=final,
-                        done=term.to(reward.dtype).unsqueeze(-1))
+        first_step = self.episode_t == 0
+        if cfg.store_first_step or not first_step:
+            self.replay.add(obs_prev=t(self.obs_prev), act_prev=t(self.act_prev), msg_pp=t(self.msg_pp), first=self.first[:, 0],
+                            obs=t(self.obs), act=t(act), msg_prev=t(self.received), reward=reward, next_obs=final,
+                            done=term.to(reward.dtype).unsqueeze(-1))
         self.episode_return += reward.mean(-1)
         done = term | trunc
-        self.obs_prev, self.act_prev, self.msg_pp, self.received = self.obs, act, self.received, msg
+        if cfg.reset_stored_message or not first_step:
+            self.msg_pp = self.received
+        # else the authors' slip: m^{t-2} of the t = 1 row stays the message of step T-2 of the last episode
+        self.obs_prev, self.act_prev, self.received = self.obs, act, msg
         self.obs = _to_members(next_obs)
         self.first = torch.zeros_like(self.first)
+        self.episode_t += 1
         if bool(done.any()):
             d = done.view(s, 1, e, 1).to(self.obs.dtype)
             keep = 1.0 - d
-            self.received, self.msg_pp, self.act_prev, self.obs_prev = self.received * keep, self.msg_pp * keep, self.act_prev * keep, self.obs_prev * keep
+            self.received, self.act_prev, self.obs_prev = self.received * keep, self.act_prev * keep, self.obs_prev * keep
+            if cfg.reset_stored_message:
+                self.msg_pp = self.msg_pp * keep
             self.first = d
+            self.episode_t = 0
             self.acc["return_sum"] += (self.episode_return * done).sum(-1).double()
             self.acc["return_count"] += done.sum(-1).double()
             self.episode_return = self.episode_return * (~done)
+            if cfg.updates_per_episode == "ceil":  # the authors' `for j in range(ep_len): if j % update_every == 0`
+                self.pending_updates += e * math.ceil(self.envs.episode_length / cfg.update_every)
         self.step += e
-        self.pending_updates += e / cfg.update_every
+        if cfg.updates_per_episode == "fraction":
+            self.pending_updates += e / cfg.update_every
         return done
 
     def train_updates(self) -> None:
@@ -253,8 +272,8 @@ class Trainer:
         cfg = self.cfg
         k = int(self.pending_updates)
         self.pending_updates -= k
-        if len(self.replay) < cfg.batch_size:
-            return  # as in the authors' code, updates run during the warm-up too, once a batch is stored
+        if len(self.replay) < cfg.min_replay_rows:
+            return  # updates run during the warm-up too, from update_after stored rows on (as in the authors' code)
         for _ in range(k):
             out = self.learner.update(self.replay.sample(cfg.batch_size, self.sample_gens))
             self.updates += 1
@@ -262,8 +281,8 @@ class Trainer:
 
     def _accumulate(self, out: dict) -> None:
         self.acc["n"] += 1
-        for k in ("critic_loss", "actor_loss", "auxiliary_loss"):
-            if k in out:  # [S, N] per member -> per-seed mean over agents
+        for k in ("critic_loss", "actor_loss", "auxiliary_loss", "q_mean"):
+            if k in out and k in self.acc:  # [S, N] per member -> per-seed mean over agents
                 self.acc[k] += out[k].mean(-1).double()
 
     # ------------------------------------------------------------------ the loop
@@ -318,6 +337,7 @@ class Trainer:
                 "critic_loss": float(acc["critic_loss"][i]) / n if n else math.nan,
                 "actor_loss": float(acc["actor_loss"][i]) / n if n else math.nan,
                 "auxiliary_loss": float(acc["auxiliary_loss"][i]) / n if n and self.learner.aux_optimizer is not None else math.nan,
+                "q_mean": float(acc["q_mean"][i]) / n if n and "q_mean" in acc else math.nan,
                 "updates": self.updates, "env_steps_per_s": env_steps_per_s, "wall_time_s": self.wall_time,
             })
         self._reset_accumulators()

@@ -231,7 +231,7 @@ class ATOC(Scheme):
             target = torch.where(mask, target, torch.zeros_like(target))
         return h, target, mask, gain
 
-    def auxiliary_loss(self, batch, *, policy, critic=None, messages_prev=None):
+    def auxiliary_loss(self, batch, *, policy, critic=None, messages_prev=None, policy_actions=None):
         if critic is None:
             raise ValueError("ATOC's initiator loss needs the critics (auxiliary_loss(..., critic=...))")
         h, target, mask, gain = self.initiator_targets(batch, policy, critic)

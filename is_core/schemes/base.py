@@ -85,11 +85,19 @@ class Scheme(nn.Module):
         return obs.new_zeros(s, n, b, 0), {}
 
     def auxiliary_loss(self, batch: dict[str, torch.Tensor], *, policy: Policy, critic: Callable | None = None,
-                       messages_prev: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]] | None:
+                       messages_prev: torch.Tensor | None = None,
+                       policy_actions: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, torch.Tensor]] | None:
         """A loss of the scheme's own (ITGM predictors, ATOC's initiator), or ``None``.
 
-        ``batch`` is member-major (see :mod:`is_core.maddpg`); returns (loss ``[S, N]`` per member, metrics)."""
+        ``batch`` is member-major (see :mod:`is_core.maddpg`); ``policy_actions[S,N,B,A]`` are every
+        agent's current policy actions on ``o^t``; returns (loss ``[S, N]`` per member, metrics)."""
         return None
+
+    def auxiliary_loss_groups(self) -> list[tuple[str, list, bool]]:
+        """How an update with ``per_agent_gradients`` differentiates the auxiliary loss: a list of
+        ``(loss name, parameters, per agent)``; ``per agent`` means that agent ``i``'s slice of the
+        parameters gets the gradient of agent ``i``'s loss only. Default: one group."""
+        return [("auxiliary_loss", self.auxiliary_parameters(), True)]
 
     def auxiliary_parameters(self) -> list[nn.Parameter]:
         """Parameters trained by :meth:`auxiliary_loss` (not by the actor loss)."""

@@ -13,10 +13,13 @@ Shapes are member-major ``[S, N, B, F]``; ``O`` observation, ``A`` action, ``d_m
   ``m_i^t = tanh(sum_k alpha_k v_k)`` (tanh as in the authors' code). :func:`attention_message`.
 * Predictor losses (eqs. 12-13): :func:`action_predictor_loss`, :func:`observation_predictor_loss`.
 
-Stop-gradients (SPEC.md): the imagined trajectory is computed without gradient (the rollout's
+Stop-gradients (SPEC.md; the paper's reading, the defaults): the imagined trajectory is computed without gradient (the rollout's
 policy inputs are stop-gradient, and the predictors learn only from eqs. 12-13), and the query's
 input, the received messages, is stop-gradient. So the receivers' actor losses train exactly
 the attention parameters ``W = (W_Q, W_K, W_V)`` of every sender, as eq. 11 writes.
+The authors' code (preset ``authors``) lets the gradient through the rollout's weights
+(``imagination_gradient``) and differs in the ITGM details listed in
+:class:`ImaginedTrajectoryModule`.
 """
 from __future__ import annotations
 
@@ -33,20 +36,29 @@ from .base import Policy, Scheme, SchemeContext, all_agents, gather_others, othe
 def imagine_trajectory(obs: torch.Tensor, act: torch.Tensor, received: torch.Tensor, policy: Policy,
                        action_predictor: Callable[[torch.Tensor], torch.Tensor],
                        observation_predictor: Callable[[torch.Tensor], torch.Tensor],
-                       horizon: int) -> torch.Tensor:
+                       horizon: int, *, first_action: torch.Tensor | None = None,
+                       actions_from_true_obs: bool = False, detach_policy_input: bool = False) -> torch.Tensor:
     """The imagined trajectory of eq. (1), ``tau = (tau_t, tau_hat_{t+1}, ..., tau_hat_{t+H-1})``.
 
     ``obs[S,N,B,O]``, ``act[S,N,B,A]`` the true step; ``received[S,N,B,d_m]`` the messages
-    ``m^{t-1}``, fixed over the rollout. ``action_predictor(o[S,N,B,O]) -> a_hat_-i[S,N,B,(N-1)A]``
-    (eq. 2), ``observation_predictor(cat(o, a_i, a_hat_-i)) -> delta o`` (eq. 3).
-    Returns ``[S, N, B, H, O + A]``. Call it under ``torch.no_grad()`` for the stop-gradient.
+    ``m^{t-1}``, fixed over the rollout. ``action_predictor(o[S,N,B,O]) -> a_hat_-i`` (eq. 2),
+    ``observation_predictor(cat(o, a_i, a_hat_-i)) -> delta o`` (eq. 3).
+    Returns ``[S, N, B, H, O + A]``.
+
+    The authors' code differs in three details, each a keyword: ``first_action`` replaces the
+    action recorded at step 0 (their keys and values read ``pi_i(o_t, m^{t-1})`` there, while the
+    first predictor step still uses ``act``); ``actions_from_true_obs`` makes the action predictor
+    read the true ``o_t`` at every imagined step; ``detach_policy_input`` stops the gradient at the
+    policy's inputs only (their rollout is differentiable in every weight). Without them, call it
+    under ``torch.no_grad()`` for the paper's stop-gradient.
     """
     o, a = obs, act
-    steps = [torch.cat([o, a], dim=-1)]
+    steps = [torch.cat([o, a if first_action is None else first_action], dim=-1)]
+    a_others_true = action_predictor(obs) if actions_from_true_obs and horizon > 1 else None
     for _ in range(horizon - 1):
-        a_others = action_predictor(o)                                         # eq. (2)
-        o = o + observation_predictor(torch.cat([o, a, a_others], dim=-1))   # eq. (3)
-        a = policy(o, received)                                              # a_hat = pi(o_hat, m^{t-1})
+        a_others = a_others_true if a_others_true is not None else action_predictor(o)   # eq. (2)
+        o = o + observation_predictor(torch.cat([o, a, a_others], dim=-1))             # eq. (3)
+        a = policy(o.detach(), received.detach()) if detach_policy_input else policy(o, received)  # a_hat = pi(o_hat, m^{t-1})
         steps.append(torch.cat([o, a], dim=-1))
     return torch.stack(steps, dim=3)
 
@@ -78,40 +90,113 @@ def action_predictor_loss(predicted_others: torch.Tensor, other_actions: torch.T
     return (predicted_others - other_actions).pow(2).mean(dim=(-2, -1))
 
 
-def observation_predictor_loss(predicted_delta: torch.Tensor, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
-    """Eq. (13): ``E[((o' - o) - f_o(o, a_i, a_hat_-i))^2]``, mean over batch and features: ``[S,N,B,F] -> [S,N]``."""
-    return ((next_obs - obs) - predicted_delta).pow(2).mean(dim=(-2, -1))
+def observation_predictor_loss(predicted_delta: torch.Tensor, obs: torch.Tensor, next_obs: torch.Tensor,
+                               not_done: torch.Tensor | None = None) -> torch.Tensor:
+    """Eq. (13): ``E[((o' - o) - f_o(o, a_i, a_hat_-i))^2]``, mean over batch and features: ``[S,N,B,F] -> [S,N]``.
+
+    With ``not_done[S,1,B,1]`` it is the authors' vector loss instead: that mean times
+    ``1 - done_b`` for every sample ``b``, a ``[B]`` vector that TensorFlow differentiates as its
+    *sum*, so the loss is the mean times ``sum_b (1 - done_b)`` (``B`` times the mean when nothing
+    is terminal, and so is its gradient)."""
+    mse = ((next_obs - obs) - predicted_delta).pow(2).mean(dim=(-2, -1))
+    if not_done is None:
+        return mse
+    return mse * not_done.sum(dim=(-2, -1))
+
+
+class ActionPredictorHeads(torch.nn.Module):
+    """The authors' action predictor: ``N`` separate heads ``f_{i,h}(o_i)``, each an MLP to one action
+    (tanh). Head ``h < N - 1`` is trained towards the ``h``-th other agent; the last head has no
+    target of its own, but all ``N`` feed the observation predictor. ``forward -> [S,N,B,N*A]``."""
+
+    def __init__(self, n_seeds: int, n_agents: int, obs_dim: int, hidden, action_dim: int):
+        super().__init__()
+        self.heads = torch.nn.ModuleList(StackedMLP(n_seeds, n_agents, obs_dim, hidden, action_dim, "tanh") for _ in range(n_agents))
+
+    def reset_parameters(self, generators) -> None:
+        for head in self.heads:
+            head.reset_parameters(generators)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.cat([head(obs) for head in self.heads], dim=-1)
 
 
 class ImaginedTrajectoryModule(torch.nn.Module):
-    """ITGM: the two predictors of one (seed, agent) member each, stacked."""
+    """ITGM: the two predictors of one (seed, agent) member each, stacked.
+
+    The config fields ``action_predictor_heads``, ``action_predictor_target``,
+    ``rollout_action_input``, ``observation_predictor_output``, ``predictor_loss_reduction``,
+    ``first_step_action`` and ``imagination_gradient`` switch between the paper's reading
+    (defaults) and the authors' code."""
 
     def __init__(self, ctx: SchemeContext):
         super().__init__()
         cfg, n, o, a = ctx.config, ctx.n_agents, ctx.obs_dim, ctx.action_dim
+        self.cfg, self.n_agents, self.action_dim = cfg, n, a
         self.horizon = cfg.horizon
-        self.action_predictor = StackedMLP(ctx.n_seeds, n, o, cfg.action_predictor_hidden, (n - 1) * a, "tanh")
-        self.observation_predictor = StackedMLP(ctx.n_seeds, n, o + n * a, cfg.predictor_hidden, o, "none")
+        if cfg.action_predictor_heads == "authors":
+            self.action_predictor = ActionPredictorHeads(ctx.n_seeds, n, o, cfg.action_predictor_hidden, a)
+            predicted = n * a
+        else:
+            self.action_predictor = StackedMLP(ctx.n_seeds, n, o, cfg.action_predictor_hidden, (n - 1) * a, "tanh")
+            predicted = (n - 1) * a
+        out = "tanh" if cfg.observation_predictor_output == "tanh" else "none"
+        self.observation_predictor = StackedMLP(ctx.n_seeds, n, o + a + predicted, cfg.predictor_hidden, o, out)
         self.register_buffer("others", others_index(n), persistent=False)
 
     def reset_parameters(self, seeds, stream: int) -> None:
         self.action_predictor.reset_parameters(member_generators(seeds, stream))
         self.observation_predictor.reset_parameters(member_generators(seeds, stream + 1))
 
-    @torch.no_grad()
-    def rollout(self, obs: torch.Tensor, act: torch.Tensor, received: torch.Tensor, policy: Policy) -> torch.Tensor:
-        """Stop-gradient imagined trajectory ``[S,N,B,H,O+A]`` (see :func:`imagine_trajectory`)."""
-        obs, act, received = obs.detach(), act.detach(), received.detach()
-        return imagine_trajectory(obs, act, received, policy, self.action_predictor, self.observation_predictor,
-                                  self.horizon)
+    @property
+    def differentiable(self) -> bool:
+        """Whether the rollout carries gradient to the weights (``imagination_gradient``)."""
+        return self.cfg.imagination_gradient
 
-    def loss(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        """Eqs. (12) + (13) on replay data; ``f_o`` reads the *predicted* ``a_hat_-i`` (eq. 13), detached."""
+    def rollout(self, obs: torch.Tensor, act: torch.Tensor, received: torch.Tensor, policy: Policy,
+                horizon: int | None = None) -> torch.Tensor:
+        """Imagined trajectory ``[S,N,B,H,O+A]`` (see :func:`imagine_trajectory`); stop-gradient unless
+        ``imagination_gradient``, in which case only the policy's inputs are stopped."""
+        cfg = self.cfg
+        grad = self.differentiable and torch.is_grad_enabled()
+        with torch.enable_grad() if grad else torch.no_grad():
+            if not grad:
+                obs, act, received = obs.detach(), act.detach(), received.detach()
+            first = policy(obs, received) if cfg.first_step_action == "policy" else None
+            return imagine_trajectory(obs, act, received, policy, self.action_predictor, self.observation_predictor,
+                                      self.horizon if horizon is None else horizon, first_action=first,
+                                      actions_from_true_obs=cfg.rollout_action_input == "true",
+                                      detach_policy_input=grad)
+
+    def loss(self, obs: torch.Tensor, act: torch.Tensor, next_obs: torch.Tensor, done: torch.Tensor | None = None,
+             policy_actions: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
+        """Eqs. (12) + (13) on replay data; ``f_o`` reads the *predicted* ``a_hat_-i`` (eq. 13), detached.
+
+        ``policy_actions[S,N,B,A]``: every agent's current policy action on ``o^t``, the target of
+        eq. (12) when ``action_predictor_target == "policy"``. The two terms are also returned
+        (with their graphs) as ``action_predictor_loss`` and ``observation_predictor_loss``, for
+        updates that differentiate them separately."""
+        cfg, n, a = self.cfg, self.n_agents, self.action_dim
         predicted = self.action_predictor(obs)
-        loss_a = action_predictor_loss(predicted, gather_others(act, self.others))
+        if cfg.action_predictor_target == "policy":
+            if policy_actions is None:
+                raise ValueError("action_predictor_target='policy' needs the current policy actions (policy_actions=...)")
+            target = gather_others(policy_actions, self.others)
+        else:
+            target = gather_others(act, self.others)
+        k = (n - 1) * a
+        loss_a = action_predictor_loss(predicted[..., :k], target)
+        if cfg.action_predictor_heads == "authors":
+            loss_a = loss_a * (n - 1)  # a sum over the N - 1 heads with a target, each a mean
         delta = self.observation_predictor(torch.cat([obs, act, predicted.detach()], dim=-1))
-        loss_o = observation_predictor_loss(delta, obs, next_obs)
-        return loss_a + loss_o, {"action_predictor_loss": loss_a.detach(), "observation_predictor_loss": loss_o.detach()}
+        not_done = None if cfg.predictor_loss_reduction == "mean" else 1.0 - done
+        loss_o = observation_predictor_loss(delta, obs, next_obs, not_done)
+        return loss_a + loss_o, {"action_predictor_loss": loss_a, "observation_predictor_loss": loss_o}
+
+    def loss_groups(self) -> list[tuple[str, list, bool]]:
+        """``(loss name, parameters, per agent)`` for an update that differentiates each term by itself."""
+        return [("action_predictor_loss", list(self.action_predictor.parameters()), True),
+                ("observation_predictor_loss", list(self.observation_predictor.parameters()), False)]
 
 
 @register_scheme
@@ -153,11 +238,14 @@ class IntentionSharing(Scheme):
         message, alpha = attention_message(trajectory, received, self.w_q, self.w_k, self.w_v, self.attention)
         return message, {"attention": alpha.detach(), "trajectory": trajectory}
 
-    def auxiliary_loss(self, batch, *, policy, critic=None, messages_prev=None):
-        return self.itgm.loss(batch["obs"], batch["act"], batch["next_obs"])
+    def auxiliary_loss(self, batch, *, policy, critic=None, messages_prev=None, policy_actions=None):
+        return self.itgm.loss(batch["obs"], batch["act"], batch["next_obs"], batch["done"], policy_actions)
 
     def auxiliary_parameters(self):
         return list(self.itgm.parameters())
+
+    def auxiliary_loss_groups(self):
+        return self.itgm.loss_groups()
 
     def actor_parameters(self):
         params = [self.w_v]

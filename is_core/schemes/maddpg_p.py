@@ -66,8 +66,11 @@ class MADDPGp(Scheme):
         s, n, b = obs.shape[:3]
         return trajectory.reshape(s, n, b, self.horizon * self.step_dim), {"trajectory": trajectory}
 
-    def auxiliary_loss(self, batch, *, policy, critic=None, messages_prev=None):
-        return self.itgm.loss(batch["obs"], batch["act"], batch["next_obs"])
+    def auxiliary_loss(self, batch, *, policy, critic=None, messages_prev=None, policy_actions=None):
+        return self.itgm.loss(batch["obs"], batch["act"], batch["next_obs"], batch["done"], policy_actions)
+
+    def auxiliary_loss_groups(self):
+        return self.itgm.loss_groups()
 
     def auxiliary_parameters(self):
         return list(self.itgm.parameters())
