@@ -19,6 +19,8 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("config fields (default: the preset's value)")
     defaults = TrainConfig()
     for f in dataclasses.fields(TrainConfig):
+        if f.name == "preset":
+            continue  # set by --preset
         default = getattr(defaults, f.name)
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
         kw = {"nargs": "+"} if isinstance(default, tuple) else {}
@@ -44,7 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _config_from_args(args: argparse.Namespace) -> TrainConfig:
-    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name) is not None}
+    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
+              if f.name != "preset" and getattr(args, f.name) is not None}
     if args.steps_alias is not None:
         values["total_steps"] = args.steps_alias
     return TrainConfig.from_dict(values, base=PRESETS[args.preset]).resolve()

@@ -88,6 +88,7 @@ class TrainConfig:
     observation_predictor_output: str = _f("linear", "IS: output activation of the observation predictor f_o: linear or tanh (the authors' code)")
     predictor_loss_reduction: str = _f("mean", "IS: reduction of the observation predictor's loss (eq. 13) over the batch: mean, or sum (the authors' per-sample vector loss masked by 1 - done, whose gradient is batch_size times the mean's)")
     # ---- machinery
+    preset: str = _f("custom", "name of the preset the config was built from (recorded in config.json; run folder names derive the recipe from the training fields, see is_core.experiments.recipe_name)")
     device: str = _f("cpu", "torch device, e.g. cpu or cuda")
     threads: typing.Optional[int] = _f(None, "torch intra-op threads; None leaves torch's default")
     progress: bool = _f(True, "show a tqdm progress bar")
@@ -271,6 +272,20 @@ PRESETS["authors"] = dataclasses.replace(PRESETS["book"], **AUTHORS_UPDATE)
 # notebook trains what it draws in seconds; the book and full profiles use "book"/"paper".
 PRESETS["smoke"] = dataclasses.replace(PRESETS["tiny"], total_steps=1_000, threads=1, hidden=(32, 32), predictor_hidden=(32, 32),
                                       action_predictor_hidden=(32, 32))
+
+
+for _name, _cfg in PRESETS.items():
+    PRESETS[_name] = dataclasses.replace(_cfg, preset=_name)
+
+#: fields that do not change the training maths (budget, evaluation, bookkeeping, machinery); every
+#: other field is part of the recipe (see :func:`recipe_fields`)
+NON_RECIPE_FIELDS = ("env", "scheme", "seeds", "total_steps", "eval_every", "eval_episodes", "eval_seed", "checkpoint_every",
+                     "preset", "device", "threads", "progress", "horizon", "attention", "message_dim", "attention_dim")
+
+
+def recipe_fields(cfg: TrainConfig) -> dict[str, Any]:
+    """The fields of ``cfg`` that make its training maths (everything but :data:`NON_RECIPE_FIELDS`)."""
+    return {k: v for k, v in cfg.to_dict().items() if k not in NON_RECIPE_FIELDS}
 
 
 def preset(name: str, **overrides) -> TrainConfig:

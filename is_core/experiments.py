@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .config import TrainConfig, preset
+from .config import PRESETS, TrainConfig, preset, recipe_fields
 from .runs import load_all_metrics, load_config, load_metrics, reached_total_steps
 
 #: the paper's names of the schemes, in the legend order of Fig. 3
@@ -46,15 +46,37 @@ def variant_label(scheme: str, horizon: int = 5, attention: bool = True) -> str:
     return f"{base} ({', '.join(parts)})" if parts else base
 
 
+def recipe_name(cfg: TrainConfig) -> str:
+    """The recipe of a run: ``""`` when its training maths are the paper preset's (``book`` is the
+    paper's recipe with a denser evaluation, so it is ``""`` too), else the name of the preset whose
+    maths it has (its own ``preset`` first), else ``custom-<hash of the differing fields>``."""
+    fields = recipe_fields(cfg)
+    if fields == recipe_fields(PRESETS["paper"]):
+        return ""
+    names = ([cfg.preset] if cfg.preset in PRESETS else []) + [n for n in PRESETS if n != cfg.preset]
+    for name in names:
+        if fields == recipe_fields(PRESETS[name]):
+            return name
+    import hashlib
+    import json
+
+    paper = recipe_fields(PRESETS["paper"])
+    diff = {k: v for k, v in fields.items() if paper.get(k) != v}
+    return "custom-" + hashlib.sha256(json.dumps(diff, sort_keys=True, default=str).encode()).hexdigest()[:8]
+
+
 def run_name(cfg: TrainConfig) -> str:
-    """Folder name of a run: environment, scheme variant, budget and seeds."""
+    """Folder name of a run: environment, scheme variant, budget, seeds, and the recipe when its
+    training maths differ from the paper's (:func:`recipe_name`), so that runs of different recipes
+    never share a folder."""
     variant = cfg.scheme
     if cfg.scheme in ("is", "maddpg_p"):
         variant += f"-H{cfg.horizon}"
     if cfg.scheme == "is" and not cfg.attention:
         variant += "-noatt"
     seeds = "-".join(map(str, cfg.seeds))
-    return f"{cfg.env}__{variant}__{cfg.total_steps}steps__seeds{seeds}"
+    recipe = recipe_name(cfg)
+    return f"{cfg.env}__{variant}__{cfg.total_steps}steps__seeds{seeds}" + (f"__{recipe}" if recipe else "")
 
 
 @dataclass(frozen=True)

@@ -205,11 +205,13 @@ class MADDPG(nn.Module):
         m_prev, extras = self.agents.send(b["obs_prev"], act, b["msg_pp"], training=True)
         return m_prev * (1.0 - b["first"]), extras
 
-    def losses(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def losses(self, b: dict[str, torch.Tensor], m_prev: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Every loss of one gradient step on the member-major batch ``b`` (see :func:`to_members`);
-        each loss is ``[S, N]``, one value per member."""
+        each loss is ``[S, N]``, one value per member. ``m_prev``: the recomputed ``m^{t-1}`` when the
+        caller already has it (default: :meth:`recompute_messages`)."""
         cfg, n = self.cfg, self.ctx.n_agents
-        m_prev, _ = self.recompute_messages(b)
+        if m_prev is None:
+            m_prev, _ = self.recompute_messages(b)
         with torch.no_grad():
             if cfg.target_message == "authors":  # the target policy reads the online m^{t-1}
                 m_next = m_prev.detach()
@@ -298,8 +300,7 @@ class MADDPG(nn.Module):
         optimiser there, so they take one Adam step per receiver ``l`` with the gradient of
         ``l``'s actor loss and ``l``'s own Adam state. Per-agent gradients come from one batched
         backward pass (``is_grads_batched``: a vmap over the one-hot output gradients)."""
-        out = self.losses(b)
-        message_grads = self.per_agent_gradients(out)
+        out, message_grads = self.per_agent_gradients(b)
         self.critic_optimizer.step()
         self.actor_optimizer.step()
         if self.aux_optimizer is not None:
@@ -311,34 +312,67 @@ class MADDPG(nn.Module):
         polyak_update(self._target, self._online, self.cfg.polyak)
         return {k: v.detach() for k, v in out.items() if torch.is_tensor(v)}
 
-    def per_agent_gradients(self, out: dict[str, torch.Tensor]) -> list[list[torch.Tensor]]:
-        """Sets ``.grad`` of every critic, actor and auxiliary parameter as :meth:`_update_per_agent`
-        describes, from the losses ``out`` of :meth:`losses`; returns the message parameters'
-        gradients per receiver, ``grads[l][k]`` for receiver ``l`` and ``scheme.actor_parameters()[k]``."""
+    def per_agent_gradients(self, b: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], list[list[torch.Tensor]]]:
+        """The losses of :meth:`losses` on ``b``, and the gradients of :meth:`_update_per_agent`: sets
+        ``.grad`` of every critic, actor and auxiliary parameter and returns the message parameters'
+        gradients per receiver, ``grads[l][k]`` for receiver ``l`` and ``scheme.actor_parameters()[k]``.
+
+        How (all from one forward pass): the separable losses (critics; the observation predictor)
+        take one plain backward pass. The per-agent losses take a batched one (a vmap over one-hot
+        output gradients, ``is_grads_batched``) over the graph *after* the recomputed message
+        ``m~``, with ``m~`` cut off as a leaf; the message graph behind ``m~`` is then traversed with
+        those rows' ``dloss/dm~`` as output gradients: once per receiver for the message parameters
+        (their part of the graph is only the last layers), and once per loss group for the per-agent
+        parameters inside it. That last step uses that each sender's message depends on the sender's
+        own per-agent parameters only (``Scheme.messages_per_sender``), so that every sender's slot
+        can carry its own agent's loss; schemes without that property take the batched backward
+        through the whole graph instead."""
         n = self.ctx.n_agents
         scheme = self.scheme
+        split = scheme.differentiable and scheme.messages_per_sender
+        m_graph, _ = self.recompute_messages(b)
+        m_in = m_graph.detach().requires_grad_(True) if split else m_graph
+        out = self.losses(b, m_prev=m_in)
         aux_groups = scheme.auxiliary_loss_groups() if self.aux_optimizer is not None else []
         # separable losses (agent i's loss touches only agent i's parameters): one plain backward
         shared = [(out["critic_loss"], list(self.critics.parameters()))]
         shared += [(out[k], ps) for k, ps, per_agent in aux_groups if not per_agent]
         params = [p for _, ps in shared for p in ps]
         _set_grads(params, torch.autograd.grad(sum(l.sum() for l, _ in shared), params, allow_unused=True, retain_graph=True))
-        # per-agent losses: row l of the batched backward is d(loss of agent l)/d(parameters)
+        # per-agent losses: row r * n + l of the batched backward is d(loss r of agent l)/d(inputs)
         message_params = scheme.actor_parameters() if self.message_optimizers else []
         rows = [(out["actor_loss"], list(self.agents.actor.parameters()))]
         rows += [(out[k], ps) for k, ps, per_agent in aux_groups if per_agent]
         outputs = torch.stack([loss[:, l].sum() for loss, _ in rows for l in range(n)])
-        inputs = list(dict.fromkeys([p for _, ps in rows for p in ps] + message_params))
+        own_params = list(dict.fromkeys(p for _, ps in rows for p in ps))
+        inputs = list(dict.fromkeys(own_params + message_params)) + ([m_in] if split else [])
         eye = torch.eye(len(outputs), device=outputs.device, dtype=outputs.dtype)
-        grads = torch.autograd.grad(outputs, inputs, grad_outputs=eye, is_grads_batched=True, allow_unused=True)
+        grads = torch.autograd.grad(outputs, inputs, grad_outputs=eye, is_grads_batched=True, allow_unused=True, retain_graph=split)
         batched = {id(p): g for p, g in zip(inputs, grads)}
         agents = torch.arange(n, device=outputs.device)
+        through_messages: dict[int, torch.Tensor] = {}
+        if split and batched[id(m_in)] is not None:
+            dm = batched[id(m_in)]                                     # [R*n, S, N, B, d_m]
+            if message_params:  # every receiver's actor loss, through every sender's message
+                g = torch.autograd.grad(m_graph, message_params, grad_outputs=dm[:n], is_grads_batched=True,
+                                        allow_unused=True, retain_graph=True)
+                for p, gp in zip(message_params, g):
+                    if gp is not None:
+                        batched[id(p)] = gp if batched[id(p)] is None else batched[id(p)] + gp
+            # per loss group r: sender k's slot carries d(loss r of agent k)/dm~_k
+            own_slots = torch.stack([dm[r * n + agents, :, agents].transpose(0, 1) for r in range(len(rows))])
+            g = torch.autograd.grad(m_graph, own_params, grad_outputs=own_slots, is_grads_batched=True, allow_unused=True)
+            group_of = {id(p): r for r, (_, ps) in enumerate(rows) for p in ps}
+            through_messages = {id(p): gp[group_of[id(p)]] for p, gp in zip(own_params, g) if gp is not None}
         for r, (_, ps) in enumerate(rows):
             for p in ps:  # agent l's slice (axis 1) from row r * n + l
                 g = batched[id(p)]
-                p.grad = torch.zeros_like(p) if g is None else g[r * n + agents, :, agents].transpose(0, 1).contiguous()
+                grad = torch.zeros_like(p) if g is None else g[r * n + agents, :, agents].transpose(0, 1).contiguous()
+                p.grad = grad + through_messages[id(p)] if id(p) in through_messages else grad
         zeros = lambda p: torch.zeros_like(p)
-        return [[zeros(p) if batched[id(p)] is None else batched[id(p)][l] for p in message_params] for l in range(len(self.message_optimizers))]
+        message_grads = [[zeros(p) if batched[id(p)] is None else batched[id(p)][l] for p in message_params]
+                         for l in range(len(self.message_optimizers))]
+        return out, message_grads
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         """Every optimiser by name (for checkpoints)."""

@@ -198,8 +198,7 @@ OPTIMIZERS = ("pi", "q", "model", "om")
 def gradients(learner: MADDPG, rows: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
     """Our gradients in the recording's ``grad/<opt>/<var>`` layout (keys without the prefix),
     as the ``authors`` preset's update computes them at the current weights."""
-    out = learner.losses(to_members(rows))
-    message_grads = learner.per_agent_gradients(out)
+    _, message_grads = learner.per_agent_gradients(to_members(rows))
     vmap = variable_map(learner)
     message_params = learner.scheme.actor_parameters()
     res: dict[str, np.ndarray] = {}

@@ -139,6 +139,7 @@ class ATOC(Scheme):
 
     name = "atoc"
     differentiable = True
+    messages_per_sender = False  # the integrator mixes the thoughts of a group into every member's message
 
     def __init__(self, ctx: SchemeContext):
         super().__init__(ctx)

@@ -47,6 +47,10 @@ class Scheme(nn.Module):
     name: ClassVar[str] = "base"
     #: whether the scheme's messages carry gradient from the receivers' actor losses
     differentiable: ClassVar[bool] = False
+    #: whether sender ``k``'s message depends on no other agent's per-agent parameters (actor,
+    #: auxiliary networks); lets ``per_agent_gradients`` traverse the message graph once per loss
+    #: group instead of once per agent and loss (see :meth:`is_core.maddpg.MADDPG.per_agent_gradients`)
+    messages_per_sender: ClassVar[bool] = True
 
     def __init__(self, ctx: SchemeContext):
         super().__init__()
