@@ -38,6 +38,9 @@ parts:
   - caption: Assessment
     numbered: true
     chapters:
+      - file: book/authors_code
+        sections:
+          - file: book/executed/authors_parity
       - file: book/reproduction
         sections:
           - file: book/executed/reproduction

@@ -59,14 +59,14 @@ PROFILES: ProfileTable = {
         "environments": {"num_envs": 256, "episodes": 2},
         # the runs stored in book/results (paper settings, "book" preset: evaluation every 2,500 steps)
         "fig3": {"envs": ["PP-N2-v0", "PP-N3-v0", "CN-N3-v0"], "schemes": ["maddpg", "dial", "tarmac", "comm_oa", "atoc", "is"],
-                 "seeds": [0, 1, 2], "steps": 30000, "preset_name": "book", "results": "book/results", "train_missing": False},
-        "fig5": {"env": "PP-N3-v0", "seeds": [0, 1, 2], "steps": 30000, "preset_name": "book", "results": "book/results",
+                 "seeds": [0, 1, 2], "steps": 30000, "preset_name": "book_r1", "results": "book/results", "train_missing": False},
+        "fig5": {"env": "PP-N3-v0", "seeds": [0, 1, 2], "steps": 30000, "preset_name": "book_r1", "results": "book/results",
                  "train_missing": False},
-        "table1": {"envs": ["PP-N3-v0", "PP-N3-PO-v0"], "seeds": [0, 1, 2], "steps": 30000, "preset_name": "book",
+        "table1": {"envs": ["PP-N3-v0", "PP-N3-PO-v0"], "seeds": [0, 1, 2], "steps": 30000, "preset_name": "book_r1",
                    "results": "book/results", "train_missing": False},
         "fig6": {"envs": ["PP-N2-v0", "PP-N3-v0"], "schemes": ["maddpg", "maddpg_p", "is"], "seeds": [0, 1, 2], "steps": 30000,
-                 "preset_name": "book", "results": "book/results", "train_missing": False},
-        "reproduction": {"results": "book/results"},
+                 "preset_name": "book_r1", "results": "book/results", "train_missing": False},
+        "reproduction": {"results": "book/results", "recipe": "paper_r1"},
     },
     # Everything at the paper's scale (hours for the training notebooks).
     "full": {

@@ -65,27 +65,29 @@ class TrainConfig:
     predictor_hidden: tuple = _f((128, 64, 128), "hidden sizes of the observation predictor f_o (code 128-64-128)")
     action_predictor_hidden: tuple = _f((128, 128), "hidden sizes of the action predictor f_a")
     dial_sigma: float = _f(2.0, "DIAL: std of the channel noise added to the message logits in training")
-    # ---- how the update is done: the paper's reading (defaults) or the authors' code (preset "authors";
-    #      ../shared/testdata/AUTHORS_UPDATE.md, checked number by number in tests/test_authors_parity.py)
-    init: str = _f("torch", "initialisation of every linear layer: torch (PyTorch's default, uniform +-1/sqrt(fan_in) weights and biases) or glorot (glorot-uniform kernels, zero biases: TensorFlow's tf.layers.dense default, the authors' code)")
-    critic: str = _f("joint", "critic architecture: joint (one MLP on all observations and actions) or own_others (the authors' two branches, relu(L1[o_i, a_i]) and relu(L2[o_-i, a_-i]), merged by one hidden layer)")
+    # ---- how the update is done (../shared/testdata/AUTHORS_UPDATE.md, checked number by number in
+    #      tests/test_authors_parity.py). Defaults: the paper's text where it speaks, the authors' code
+    #      where it is silent (PAPER_DECISIONS); the preset "authors" follows their code in every field,
+    #      "paper_r1" is the reading of round 1 (ROUND1_VALUES), with which the first stored runs were made.
+    init: str = _f("glorot", "initialisation of every linear layer: torch (PyTorch's default, uniform +-1/sqrt(fan_in) weights and biases) or glorot (glorot-uniform kernels, zero biases: TensorFlow's tf.layers.dense default, the authors' code)")
+    critic: str = _f("own_others", "critic architecture: joint (one MLP on all observations and actions) or own_others (the authors' two branches, relu(L1[o_i, a_i]) and relu(L2[o_-i, a_-i]), merged by one hidden layer)")
     actor_loss_actions: str = _f("replay", "the other agents' actions inside Q_i of the actor loss: replay (stored actions, eq. 10 as written) or policy (every agent's current policy action, as the authors' code)")
     per_agent_gradients: bool = _f(False, "True: each agent's actor and action-predictor parameters get the gradient of that agent's own loss only, and every sender's message parameters get one Adam step per receiver's actor loss, each with its own Adam state (the authors' N optimizers); False: one summed loss with eq. 11's 1/N over receivers")
-    adam_epsilon: str = _f("torch", "where Adam's epsilon goes: torch (eps added to the bias-corrected sqrt(v_hat)) or tensorflow (eps added to sqrt(v) before the bias correction, TF's ApplyAdam)")
-    target_message: str = _f("target", "message read by the target policy at o^{t+1}: target (m^t recomputed by the target networks from o^t, a^t, m^{t-1}) or authors (the online recomputed m^{t-1}, no second rollout, as the authors' code)")
+    adam_epsilon: str = _f("tensorflow", "where Adam's epsilon goes: torch (eps added to the bias-corrected sqrt(v_hat)) or tensorflow (eps added to sqrt(v) before the bias correction, TF's ApplyAdam)")
+    target_message: str = _f("authors", "message read by the target policy at o^{t+1}: target (m^t recomputed by the target networks from o^t, a^t, m^{t-1}) or authors (the online recomputed m^{t-1}, no second rollout, as the authors' code)")
     recompute_action: str = _f("previous", "action fed to the recomputation of m^{t-1} at update time: previous (a^{t-1}, what was sent) or current (a^t, the authors' slip)")
     reset_stored_message: bool = _f(True, "zero the stored m^{t-2} at an episode start; False keeps the authors' slip (the t = 1 row carries the message of step T-2 of the previous episode)")
     store_first_step: bool = _f(True, "store the first transition of every episode; False as the authors' code (it skips the row of t = 0)")
-    warmup_messages: str = _f("computed", "messages during the random warm-up: computed (the scheme sends as usual) or zero (the authors' code sets them to 0)")
-    update_after: typing.Optional[int] = _f(None, "stored rows per seed before the first gradient step; None: batch_size (a full batch without repeats); the authors' code updates from the first episode end on (1)")
-    updates_per_episode: str = _f("fraction", "gradient steps per ended episode: fraction (episode_length / update_every, the remainder carried over) or ceil (the authors' `for j in range(ep_len): if j % update_every == 0`, 13 per 50-step episode)")
+    warmup_messages: str = _f("zero", "messages during the random warm-up: computed (the scheme sends as usual) or zero (the authors' code sets them to 0)")
+    update_after: typing.Optional[int] = _f(1, "stored rows per seed before the first gradient step; None: batch_size (a full batch without repeats); the authors' code updates from the first episode end on (1)")
+    updates_per_episode: str = _f("ceil", "gradient steps per ended episode: fraction (episode_length / update_every, the remainder carried over) or ceil (the authors' `for j in range(ep_len): if j % update_every == 0`, 13 per 50-step episode)")
     # ---- IS / ITGM details of the authors' code
     imagination_gradient: bool = _f(False, "IS: let the actor loss reach the policy and predictor weights through the imagined trajectory (the authors' code: only the policy's inputs inside the rollout are stop-gradient); False: the whole rollout is stop-gradient")
     first_step_action: str = _f("executed", "IS: action of step k = 0 in the attention's keys and values: executed (a^t) or policy (pi_i(o^t, m^{t-1}), the authors' code)")
     action_predictor_heads: str = _f("others", "IS: the action predictor f_a: others (one network predicting the N-1 other agents' actions, eq. 2) or authors (N separate heads on o_i, head h predicting the h-th other agent; the last head has no target; all N feed f_o)")
     action_predictor_target: str = _f("replay", "IS: target of the action predictor's loss (eq. 12): replay (the others' stored actions) or policy (their current policy actions on o^t with the recomputed messages, not stop-gradient, as the authors' code)")
     rollout_action_input: str = _f("imagined", "IS: observation the action predictor reads at imagined steps: imagined (o_hat_k) or true (always the true o_i^t, the authors' code)")
-    observation_predictor_output: str = _f("linear", "IS: output activation of the observation predictor f_o: linear or tanh (the authors' code)")
+    observation_predictor_output: str = _f("tanh", "IS: output activation of the observation predictor f_o: linear or tanh (the authors' code)")
     predictor_loss_reduction: str = _f("mean", "IS: reduction of the observation predictor's loss (eq. 13) over the batch: mean, or sum (the authors' per-sample vector loss masked by 1 - done, whose gradient is batch_size times the mean's)")
     # ---- machinery
     preset: str = _f("custom", "name of the preset the config was built from (recorded in config.json; run folder names derive the recipe from the training fields, see is_core.experiments.recipe_name)")
@@ -197,6 +199,20 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "predictor_loss_reduction": ("mean", "sum"),
 }
 
+#: where the paper is silent, the paper preset follows the authors' code: these fields, whose values
+#: before round 2 (ROUND1_VALUES) were this project's own choices (the book's differences page)
+PAPER_DECISIONS: dict[str, Any] = {
+    "init": "glorot", "critic": "own_others", "adam_epsilon": "tensorflow", "target_message": "authors",
+    "warmup_messages": "zero", "update_after": 1, "updates_per_episode": "ceil", "observation_predictor_output": "tanh",
+}
+#: the values of round 1, before these fields existed: a run folder whose config.json lacks a field
+#: was trained with this value (:func:`is_core.runs.load_config` fills them in)
+ROUND1_VALUES: dict[str, Any] = {
+    "init": "torch", "critic": "joint", "adam_epsilon": "torch", "target_message": "target",
+    "warmup_messages": "computed", "update_after": None, "updates_per_episode": "fraction",
+    "observation_predictor_output": "linear",
+}
+
 #: every field that the "authors" preset changes from the paper's reading, with the authors' value
 #: (../shared/testdata/AUTHORS_UPDATE.md; the book's page "Matching the authors' code")
 AUTHORS_UPDATE: dict[str, Any] = {
@@ -265,6 +281,10 @@ PRESETS: dict[str, TrainConfig] = {
     "tiny": TrainConfig(total_steps=2_000, warmup_steps=500, eval_every=1_000, checkpoint_every=1_000,
                         buffer_size=5_000, batch_size=32, eval_episodes=2, progress=False),
 }
+# Round 1's reading of the paper (the defaults before the authors' update was matched), with which the
+# first stored runs were made; kept so that those runs keep their recipe's name.
+PRESETS["paper_r1"] = dataclasses.replace(PRESETS["paper"], **ROUND1_VALUES)
+PRESETS["book_r1"] = dataclasses.replace(PRESETS["book"], **ROUND1_VALUES)
 # The authors' code, detail by detail (AUTHORS_UPDATE), with the book's denser evaluation: the
 # update that tests/test_authors_parity.py checks against the recording of their TensorFlow graph.
 PRESETS["authors"] = dataclasses.replace(PRESETS["book"], **AUTHORS_UPDATE)
@@ -286,6 +306,24 @@ NON_RECIPE_FIELDS = ("env", "scheme", "seeds", "total_steps", "eval_every", "eva
 def recipe_fields(cfg: TrainConfig) -> dict[str, Any]:
     """The fields of ``cfg`` that make its training maths (everything but :data:`NON_RECIPE_FIELDS`)."""
     return {k: v for k, v in cfg.to_dict().items() if k not in NON_RECIPE_FIELDS}
+
+
+def recipe_name(cfg: TrainConfig) -> str:
+    """The recipe of a run: ``""`` when its training maths are the paper preset's (``book`` is the
+    paper's recipe with a denser evaluation, so it is ``""`` too), else the name of the first preset
+    (in :data:`~is_core.config.PRESETS` order) whose maths it has, else
+    ``custom-<hash of the fields that differ from the paper's>``."""
+    fields = recipe_fields(cfg)
+    if fields == recipe_fields(PRESETS["paper"]):
+        return ""
+    for name in PRESETS:
+        if fields == recipe_fields(PRESETS[name]):
+            return name
+    import hashlib
+
+    paper = recipe_fields(PRESETS["paper"])
+    diff = {k: v for k, v in fields.items() if paper.get(k) != v}
+    return "custom-" + hashlib.sha256(json.dumps(diff, sort_keys=True, default=str).encode()).hexdigest()[:8]
 
 
 def preset(name: str, **overrides) -> TrainConfig:

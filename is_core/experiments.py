@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .config import PRESETS, TrainConfig, preset, recipe_fields
+from .config import TrainConfig, preset, recipe_name
 from .runs import load_all_metrics, load_config, load_metrics, reached_total_steps
 
 #: the paper's names of the schemes, in the legend order of Fig. 3
@@ -44,25 +44,6 @@ def variant_label(scheme: str, horizon: int = 5, attention: bool = True) -> str:
     if not attention:
         parts.append("no attention")
     return f"{base} ({', '.join(parts)})" if parts else base
-
-
-def recipe_name(cfg: TrainConfig) -> str:
-    """The recipe of a run: ``""`` when its training maths are the paper preset's (``book`` is the
-    paper's recipe with a denser evaluation, so it is ``""`` too), else the name of the preset whose
-    maths it has (its own ``preset`` first), else ``custom-<hash of the differing fields>``."""
-    fields = recipe_fields(cfg)
-    if fields == recipe_fields(PRESETS["paper"]):
-        return ""
-    names = ([cfg.preset] if cfg.preset in PRESETS else []) + [n for n in PRESETS if n != cfg.preset]
-    for name in names:
-        if fields == recipe_fields(PRESETS[name]):
-            return name
-    import hashlib
-    import json
-
-    paper = recipe_fields(PRESETS["paper"])
-    diff = {k: v for k, v in fields.items() if paper.get(k) != v}
-    return "custom-" + hashlib.sha256(json.dumps(diff, sort_keys=True, default=str).encode()).hexdigest()[:8]
 
 
 def run_name(cfg: TrainConfig) -> str:
@@ -243,13 +224,18 @@ def attention_table(weights: dict[str, np.ndarray]) -> pd.DataFrame:
     return pd.DataFrame.from_dict(rows, orient="index", columns=["k"] + [f"k+{j}" for j in range(1, h)])
 
 
-def load_results(root: str | Path) -> pd.DataFrame:
-    """Metrics of every run folder below ``root`` with their ``label`` and ``source`` = "loaded"."""
-    df = load_all_metrics(resolve_results(root))
+def load_results(root: str | Path, recipe: str | None = None) -> pd.DataFrame:
+    """Metrics of every run folder below ``root`` with their ``label``, ``recipe``
+    (:func:`recipe_name`) and ``source`` = "loaded"; ``recipe`` given: only the runs of that recipe
+    (``""`` is the paper preset's), so that runs of different recipes are never compared."""
+    root = resolve_results(root)
+    df = load_all_metrics(root)
     if df.empty:
-        return df.assign(label=pd.Series(dtype=str), source=pd.Series(dtype=str))
+        return df.assign(label=pd.Series(dtype=str), recipe=pd.Series(dtype=str), source=pd.Series(dtype=str))
     df["label"] = [variant_label(s, h, a) for s, h, a in zip(df["scheme"], df["horizon"], df["attention"])]
     df["source"] = "loaded"
+    if recipe is not None:
+        df = df[df["recipe"] == recipe].reset_index(drop=True)
     return df
 
 

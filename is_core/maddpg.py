@@ -347,21 +347,20 @@ class MADDPG(nn.Module):
         own_params = list(dict.fromkeys(p for _, ps in rows for p in ps))
         inputs = list(dict.fromkeys(own_params + message_params)) + ([m_in] if split else [])
         eye = torch.eye(len(outputs), device=outputs.device, dtype=outputs.dtype)
-        grads = torch.autograd.grad(outputs, inputs, grad_outputs=eye, is_grads_batched=True, allow_unused=True, retain_graph=split)
+        grads = _rows_grad(outputs, inputs, eye, retain_graph=split)
         batched = {id(p): g for p, g in zip(inputs, grads)}
         agents = torch.arange(n, device=outputs.device)
         through_messages: dict[int, torch.Tensor] = {}
         if split and batched[id(m_in)] is not None:
             dm = batched[id(m_in)]                                     # [R*n, S, N, B, d_m]
             if message_params:  # every receiver's actor loss, through every sender's message
-                g = torch.autograd.grad(m_graph, message_params, grad_outputs=dm[:n], is_grads_batched=True,
-                                        allow_unused=True, retain_graph=True)
+                g = _rows_grad(m_graph, message_params, dm[:n], retain_graph=True)
                 for p, gp in zip(message_params, g):
                     if gp is not None:
                         batched[id(p)] = gp if batched[id(p)] is None else batched[id(p)] + gp
             # per loss group r: sender k's slot carries d(loss r of agent k)/dm~_k
             own_slots = torch.stack([dm[r * n + agents, :, agents].transpose(0, 1) for r in range(len(rows))])
-            g = torch.autograd.grad(m_graph, own_params, grad_outputs=own_slots, is_grads_batched=True, allow_unused=True)
+            g = _rows_grad(m_graph, own_params, own_slots, retain_graph=False)
             group_of = {id(p): r for r, (_, ps) in enumerate(rows) for p in ps}
             through_messages = {id(p): gp[group_of[id(p)]] for p, gp in zip(own_params, g) if gp is not None}
         for r, (_, ps) in enumerate(rows):
@@ -391,6 +390,24 @@ class MADDPG(nn.Module):
     def compile_mode(self) -> str | None:
         """The ``torch.compile`` mode of the update's losses, or ``None`` (eager); see :data:`COMPILE_MODE`."""
         return COMPILE_MODE if self.single_backward else None
+
+
+def _rows_grad(outputs: torch.Tensor, inputs: list[torch.Tensor], grad_outputs: torch.Tensor, retain_graph: bool) -> list:
+    """``[d(sum(outputs * grad_outputs[r]))/d(input) for every row r]`` stacked per input (``None`` where
+    unused): the vector-Jacobian products of the rows of ``grad_outputs``, by vmap
+    (``is_grads_batched``) when :data:`BATCHED_ROWS`, else one backward pass per row."""
+    if BATCHED_ROWS:
+        return list(torch.autograd.grad(outputs, inputs, grad_outputs=grad_outputs, is_grads_batched=True,
+                                        allow_unused=True, retain_graph=retain_graph))
+    rows = [torch.autograd.grad(outputs, inputs, grad_outputs=g, allow_unused=True, retain_graph=retain_graph or r < len(grad_outputs) - 1)
+            for r, g in enumerate(grad_outputs)]
+    return [None if rows[0][k] is None else torch.stack([row[k] if row[k] is not None else torch.zeros_like(rows[0][k]) for row in rows])
+            for k in range(len(inputs))]
+
+
+#: how :meth:`MADDPG.per_agent_gradients` takes its rows of vector-Jacobian products: one vmapped
+#: backward pass (``True``) or one backward pass per row
+BATCHED_ROWS = True
 
 
 def _set_grads(params: list[torch.Tensor], grads) -> None:

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 import torch
 
 from .config import preset
@@ -315,3 +316,109 @@ def parity_table(path: str | Path = DEFAULT_RECORDING):
     summary["max_abs_err"] = worst.set_index("group")["max_abs_err"]
     summary["worst_tensor"] = worst.set_index("group")["name"]
     return summary.reset_index()
+
+
+# ----------------------------------------------------------------------------- learning curves
+#: the authors' learning curves on PP N=2 (copies of ../shared/anchors, with their README)
+ANCHORS_DIR = Path(__file__).resolve().parents[1] / "book" / "results" / "authors_anchors"
+#: the window of the side-by-side comparison: evaluations with WINDOW[0] < step <= WINDOW[1]
+WINDOW = (60_000, 90_000)
+#: our metrics.csv column -> the anchors' column, for the three compared quantities
+CURVE_COLUMNS = {"eval_return": "test_return_mean", "train_return": "ep_return_train_mean", "q_mean": "q_mean"}
+
+
+def load_anchors(directory: str | Path = ANCHORS_DIR) -> pd.DataFrame:
+    """The authors' curves in our metrics layout: ``source`` ("authors"), ``seed``, ``step`` and the
+    columns of :data:`CURVE_COLUMNS` (``eval_return`` = their deterministic test return, ``q_mean`` =
+    their logged ``QVals``, the mean ``Q_i(o, a)`` of the epoch's updates)."""
+    import pandas as pd
+
+    frames = []
+    for path in sorted(Path(directory).glob("authors_is_pp_n2_seed*.csv")):
+        d = pd.read_csv(path)
+        frames.append(pd.DataFrame({"source": "authors", "seed": int(path.stem.rsplit("seed", 1)[1]), "step": d["env_steps"],
+                                    **{ours: d[theirs] for ours, theirs in CURVE_COLUMNS.items()}}))
+    return pd.concat(frames, ignore_index=True)
+
+
+def window_summary(curves: pd.DataFrame, window: tuple[int, int] = WINDOW) -> pd.DataFrame:
+    """Per ``source`` and ``seed``: the mean of each compared quantity over the evaluations in
+    ``window`` (``lo < step <= hi``), and how many evaluations that is."""
+    lo, hi = window
+    w = curves[(curves["step"] > lo) & (curves["step"] <= hi)]
+    out = w.groupby(["source", "seed"])[list(CURVE_COLUMNS)].mean()
+    out["evaluations"] = w.groupby(["source", "seed"]).size()
+    return out.reset_index()
+
+
+def plot_against_authors(curves: pd.DataFrame, references: dict[str, float] | None = None, window: tuple[int, int] = WINDOW):
+    """Test return, training return and mean Q over environment steps, one line per (source, seed),
+    sources coloured alike; the comparison window shaded, ``references`` (e.g. random actions) as
+    dashed lines on the return panels. Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    titles = {"eval_return": "test return (no noise)", "train_return": "training return (with noise)", "q_mean": "mean Q(o, a) of the updates"}
+    sources = list(dict.fromkeys(curves["source"]))
+    colours = dict(zip(sources, ["black", "tab:red", "tab:blue", "tab:green", "tab:purple"]))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for ax, col in zip(axes, CURVE_COLUMNS):
+        for (source, seed), g in curves.groupby(["source", "seed"], sort=False):
+            g = g.sort_values("step")
+            ax.plot(g["step"] / 1000, g[col], color=colours[source], alpha=0.8, lw=1.2,
+                    label=f"{source}" if seed == curves[curves["source"] == source]["seed"].min() else None)
+        if col != "q_mean":
+            for k, (name, value) in enumerate((references or {}).items()):
+                ax.axhline(value, ls="--", lw=1, color="grey", alpha=0.8)
+                ax.annotate(name, (0.01, value), xycoords=("axes fraction", "data"), fontsize=8, color="grey", va="bottom")
+        ax.axvspan(window[0] / 1000, window[1] / 1000, color="0.92", zorder=0)
+        ax.set_title(titles[col])
+        ax.set_xlabel("environment steps (thousands)")
+    axes[0].set_ylabel("return per episode (per-agent mean)")
+    axes[0].legend(loc="upper left", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+#: the recipes drawn beside the authors' curve, with their legend names (recipe "" is the paper preset)
+OUR_RECIPES = {"authors": "ours, authors preset", "": "ours, paper preset", "paper_r1": "ours, round-1 reading"}
+
+
+def our_curves(results: str | Path, env: str = "PP-N2-v0", scheme: str = "is", recipes: dict[str, str] = OUR_RECIPES,
+               complete_only: bool = False) -> pd.DataFrame:
+    """Our stored runs of ``scheme`` on ``env`` in the layout of :func:`load_anchors`, one ``source`` per
+    recipe of ``recipes`` (the longest run of each recipe; an unfinished run is drawn as far as it got
+    unless ``complete_only``)."""
+    from .experiments import resolve_results
+    from .runs import load_all_metrics
+
+    df = load_all_metrics(resolve_results(results), complete_only=complete_only)
+    df = df[(df["env"] == env) & (df["scheme"] == scheme) & (df["horizon"] == 5) & df["recipe"].isin(list(recipes))]
+    frames = []
+    for recipe, g in df.groupby("recipe", sort=False):
+        run = g.loc[g["total_steps"].idxmax(), "run"]
+        g = g[g["run"] == run]
+        frames.append(g.assign(source=recipes[recipe])[["source", "seed", "step", *CURVE_COLUMNS]])
+    order = {name: k for k, name in enumerate(recipes.values())}
+    out = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["source", "seed", "step", *CURVE_COLUMNS])
+    return out.sort_values(["source", "seed", "step"], key=lambda c: c.map(order) if c.name == "source" else c, ignore_index=True)
+
+
+#: the bar of the parity issue over WINDOW: mean training return and mean Q of our seeds at least these
+BAR = {"train_return": 5.0, "q_mean": 10.0}
+
+
+def bar_check(summary: pd.DataFrame, source: str, reference: str = "authors") -> pd.DataFrame:
+    """The bar over the window for one of our sources: mean training return >= 5.0, mean Q >= 10
+    (means over its seeds), and test returns that overlap the authors' (the range of our seeds'
+    window means meets the range of theirs). One row per criterion with ours, the bar and a verdict."""
+    ours, theirs = summary[summary["source"] == source], summary[summary["source"] == reference]
+    rows = []
+    for col, bar in BAR.items():
+        value = float(ours[col].mean()) if len(ours) else float("nan")
+        rows.append({"criterion": f"mean {col} >= {bar}", "ours": f"{value:.2f} (seeds: {', '.join(f'{v:.2f}' for v in ours[col])})",
+                     "authors": f"{', '.join(f'{v:.2f}' for v in theirs[col])}", "met": bool(value >= bar)})
+    lo, hi = ours["eval_return"].min(), ours["eval_return"].max()
+    tlo, thi = theirs["eval_return"].min(), theirs["eval_return"].max()
+    rows.append({"criterion": "test return overlaps the authors' (range of seed means)", "ours": f"{lo:.2f} to {hi:.2f}",
+                 "authors": f"{tlo:.2f} to {thi:.2f}", "met": bool(len(ours) and hi >= tlo and lo <= thi)})
+    return pd.DataFrame(rows)

@@ -86,8 +86,15 @@ def load_checkpoint(run_dir: Path, map_location="cpu") -> dict:
 
 
 def load_config(run_dir: str | Path) -> TrainConfig:
+    """The config a run folder was trained with. Fields its ``config.json`` lacks did not exist
+    then: they take the value that reproduces the code of that time (:data:`ROUND1_VALUES`),
+    every other missing field its default."""
+    from .config import ROUND1_VALUES
+
     record = json.loads((Path(run_dir) / "config.json").read_text())
-    return TrainConfig.from_dict(record["config"])
+    stored = record["config"]
+    missing = {k: v for k, v in ROUND1_VALUES.items() if k not in stored}
+    return TrainConfig.from_dict({**missing, **stored})
 
 
 def load_metrics(run_dir: str | Path):
@@ -110,11 +117,14 @@ def reached_total_steps(metrics, total_steps: int) -> bool:
 
 def load_all_metrics(root: str | Path, complete_only: bool = True):
     """Concatenated metrics of every run below ``root``, with a ``run`` column (folder name)
-    and the config fields ``horizon`` and ``attention`` (to tell ablations apart).
+    the config fields ``horizon`` and ``attention`` (to tell ablations apart) and the run's
+    ``recipe`` (:func:`is_core.config.recipe_name`).
 
     ``complete_only``: leave out runs that have not reached their ``total_steps`` (still
     training, or killed), so that no comparison mixes budgets without saying so."""
     import pandas as pd
+
+    from .config import recipe_name
 
     frames = []
     for run in find_runs(root):
@@ -126,7 +136,8 @@ def load_all_metrics(root: str | Path, complete_only: bool = True):
         df["horizon"] = cfg.horizon
         df["attention"] = cfg.attention
         df["total_steps"] = cfg.total_steps
+        df["recipe"] = recipe_name(cfg)
         frames.append(df)
     if not frames:
-        return pd.DataFrame(columns=METRIC_COLUMNS + ["run", "horizon", "attention", "total_steps"])
+        return pd.DataFrame(columns=METRIC_COLUMNS + ["run", "horizon", "attention", "total_steps", "recipe"])
     return pd.concat(frames, ignore_index=True)
