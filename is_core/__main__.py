@@ -25,16 +25,15 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
         kw = {"nargs": "+"} if isinstance(default, tuple) else {}
         g.add_argument("--" + f.name.replace("_", "-"), dest=f.name, default=None, metavar=f.name.upper(),
-                       help=f"{f.metadata['help']} (default {shown})", **kw)
+                       help=f"{f.metadata['help']} (default {shown})".replace("%", "%%"), **kw)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m is_core", description="Train and evaluate Intention Sharing and its baselines.")
     sub = parser.add_subparsers(dest="command", required=True)
-    tr = sub.add_parser("train", help="train one scheme on one environment, all seeds stacked in one process",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    tr = sub.add_parser("train", help="train one scheme on one environment, all seeds stacked in one process")
     tr.add_argument("--out", required=True, type=Path, help="run folder to create (never overwritten), or to continue with --resume")
-    tr.add_argument("--preset", default="paper", choices=list(PRESETS), help="named settings the fields below override")
+    tr.add_argument("--preset", default="paper", choices=list(PRESETS), help="named settings the fields below override (default paper)")
     tr.add_argument("--steps", dest="steps_alias", default=None, help="alias of --total-steps")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     _add_config_options(tr)

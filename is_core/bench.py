@@ -41,7 +41,7 @@ from pathlib import Path
 import torch
 
 from . import maddpg
-from .config import preset
+from .config import ROUND1_VALUES, preset
 from .maddpg import MADDPG
 from .schemes.base import SchemeContext
 from .train import Trainer
@@ -163,6 +163,8 @@ class Case:
 
 
 def _filled_trainer(env: str, scheme: str, seeds: int, batch: int, device: str, warmup: int, **kw) -> Trainer:
+    # the update of round 1 (ROUND1_VALUES), which benchmarks/reference_maddpg.py implements per agent
+    kw = {**ROUND1_VALUES, **kw}
     cfg = preset("tiny", env=env, scheme=scheme, seeds=tuple(range(seeds)), batch_size=batch, horizon=5,
                  buffer_size=max(4 * batch, 5_000), warmup_steps=warmup, device=device, progress=False, **kw)
     return Trainer(cfg)

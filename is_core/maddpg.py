@@ -99,10 +99,11 @@ class Agents(nn.Module):
         self.actor = StackedMLP(ctx.n_seeds, ctx.n_agents, ctx.obs_dim + self.scheme.extra_dim, cfg.hidden, ctx.action_dim, "tanh")
         self.actor.reset_parameters(member_generators(ctx.seeds, stream=1))
 
-    def policy(self, obs: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
-        """``a = mu(o, deliver(m^{t-1}, o))``: ``[S,N,B,O], [S,N,B,d_m] -> [S,N,B,A]``."""
+    def policy(self, obs: torch.Tensor, received: torch.Tensor, pre_activation: bool = False) -> torch.Tensor:
+        """``a = mu(o, deliver(m^{t-1}, o))``: ``[S,N,B,O], [S,N,B,d_m] -> [S,N,B,A]``
+        (``pre_activation``: the actor's output before its tanh)."""
         extra = self.scheme.deliver(received, obs)
-        return self.actor(torch.cat([obs, extra], dim=-1) if extra.shape[-1] else obs)
+        return self.actor(torch.cat([obs, extra], dim=-1) if extra.shape[-1] else obs, pre_activation=pre_activation)
 
     def send(self, obs: torch.Tensor, act: torch.Tensor, received: torch.Tensor, *, training: bool):
         return self.scheme.send(obs, act, received, self.policy, training=training)
@@ -283,6 +284,7 @@ class MADDPG(nn.Module):
                 params = [p for g in opt.param_groups for p in g["params"]]
                 # members are independent: summing keeps each member's own gradient
                 _set_grads(params, torch.autograd.grad(loss.sum(), params, allow_unused=True))
+        out["actor_grad_norm"] = member_grad_norm(list(self.agents.actor.parameters()))
         for opt in optimizers:
             opt.step()
         polyak_update(self._target, self._online, self.cfg.polyak)
@@ -301,6 +303,7 @@ class MADDPG(nn.Module):
         ``l``'s actor loss and ``l``'s own Adam state. Per-agent gradients come from one batched
         backward pass (``is_grads_batched``: a vmap over the one-hot output gradients)."""
         out, message_grads = self.per_agent_gradients(b)
+        out["actor_grad_norm"] = member_grad_norm(list(self.agents.actor.parameters()))
         self.critic_optimizer.step()
         self.actor_optimizer.step()
         if self.aux_optimizer is not None:
@@ -390,6 +393,12 @@ class MADDPG(nn.Module):
     def compile_mode(self) -> str | None:
         """The ``torch.compile`` mode of the update's losses, or ``None`` (eager); see :data:`COMPILE_MODE`."""
         return COMPILE_MODE if self.single_backward else None
+
+
+@torch.no_grad()
+def member_grad_norm(params: list[torch.Tensor]) -> torch.Tensor:
+    """``[S, N]``: the L2 norm of each member's gradient over ``params`` (stacked ``[S, N, ...]``)."""
+    return torch.stack([p.grad.pow(2).flatten(2).sum(-1) for p in params]).sum(0).sqrt()
 
 
 def _rows_grad(outputs: torch.Tensor, inputs: list[torch.Tensor], grad_outputs: torch.Tensor, retain_graph: bool) -> list:

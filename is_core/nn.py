@@ -103,11 +103,12 @@ class StackedMLP(nn.Module):
         for layer in self.layers:
             layer.reset_parameters(generators)
 
-    def forward(self, x: torch.Tensor, detach_weights: bool = False) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, detach_weights: bool = False, pre_activation: bool = False) -> torch.Tensor:
         """``x[S, N or 1, B, in] -> [S, N, B, out]``.
 
         ``detach_weights=True`` uses the weights as constants: the output still carries the
         gradient to ``x``, but no gradient reaches the weights (how the actor loss uses the critic).
+        ``pre_activation=True`` returns the last layer's output before the output activation.
         """
         s, n = x.shape[0], self.layers[0].n_agents
         batch_shape = x.shape[2:-1]
@@ -120,7 +121,7 @@ class StackedMLP(nn.Module):
             h = _members_matmul(h, w, b)
             if k < last:
                 h = torch.relu_(h)  # in place on the fresh GEMM output: its backward needs only the GEMM's inputs
-        if self._out is not None:
+        if self._out is not None and not pre_activation:
             h = self._out(h)
         return h.reshape(s, n, *batch_shape, h.shape[-1])
 

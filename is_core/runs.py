@@ -22,7 +22,7 @@ import torch
 from .config import TrainConfig
 
 METRIC_COLUMNS = ["step", "seed", "scheme", "env", "eval_return", "train_return", "critic_loss", "actor_loss",
-                  "auxiliary_loss", "q_mean", "updates", "env_steps_per_s", "wall_time_s"]
+                  "auxiliary_loss", "q_mean", "actor_grad_norm", "action_saturation", "pre_tanh_abs", "updates", "env_steps_per_s", "wall_time_s"]
 #: columns that depend on the machine's speed, not on the computation
 TIMING_COLUMNS = ["env_steps_per_s", "wall_time_s"]
 

@@ -81,13 +81,19 @@ def _generators(seeds, offset: int, device) -> list[torch.Generator]:
     return gens
 
 
+#: an action component counts as saturated when ``|a| > SATURATION`` (tanh' < 0.02 there)
+SATURATION = 0.99
+
+
 @torch.no_grad()
 def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int, device="cpu",
              record: bool = False) -> dict[str, Any]:
     """Run ``episodes`` evaluation episodes per seed with the deterministic policy.
 
     Every seed plays the same episodes (its environments are reset with ``eval_seed``).
-    Returns ``{"return": [S] per-agent mean of the summed reward, averaged over episodes}``;
+    Returns ``{"return": [S] per-agent mean of the summed reward, averaged over episodes,
+    "action_saturation": [S] share of the deterministic action components with |a| > 0.99,
+    "pre_tanh_abs": [S] mean |pre-activation| of those actions}``;
     with ``record=True`` also the per-step ``obs[T+1,S,E,N,O]``, ``actions``, ``rewards`` and the
     scheme's extras (e.g. IS attention ``[T,S,N,E,H]`` and trajectories).
     """
@@ -97,10 +103,14 @@ def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int,
     m_dim = learner.scheme.message_dim
     received = obs.new_zeros(s, n, e, m_dim)
     total = obs.new_zeros(s)
+    saturated, pre_abs = obs.new_zeros(s), obs.new_zeros(s)
     log: dict[str, list] = {"obs": [obs], "actions": [], "rewards": [], "messages": []}
     for t in range(ev.episode_length):
         o = _to_members(obs)
-        act = learner.agents.policy(o, received)
+        pre = learner.agents.policy(o, received, pre_activation=True)
+        act = torch.tanh(pre)
+        saturated += (act.abs() > SATURATION).flatten(1).to(obs.dtype).mean(-1)
+        pre_abs += pre.abs().flatten(1).mean(-1)
         msg, extras = learner.agents.send(o, act, received, training=False)
         obs, reward, term, trunc, final = ev.step(_to_env(act))
         total += reward.mean(dim=-1).mean(dim=-1)  # per-agent mean, averaged over episodes
@@ -113,7 +123,8 @@ def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int,
             for k, v in extras.items():
                 log.setdefault(k, []).append(v)
         received = msg
-    out: dict[str, Any] = {"return": total.cpu()}
+    steps = ev.episode_length
+    out: dict[str, Any] = {"return": total.cpu(), "action_saturation": (saturated / steps).cpu(), "pre_tanh_abs": (pre_abs / steps).cpu()}
     if record:
         out.update({k: torch.stack(v).cpu() for k, v in log.items() if v})
     return out
@@ -179,7 +190,7 @@ class Trainer:
         # on the training device: adding a loss in never waits for the device (read once per evaluation)
         z = lambda: torch.zeros(s, dtype=torch.float64, device=self.device)
         self.acc = {"return_sum": z(), "return_count": z(), "critic_loss": z(), "actor_loss": z(), "auxiliary_loss": z(),
-                    "q_mean": z(), "n": 0}
+                    "q_mean": z(), "actor_grad_norm": z(), "n": 0}
 
     def state_dict(self) -> dict:
         return {
@@ -281,7 +292,7 @@ class Trainer:
 
     def _accumulate(self, out: dict) -> None:
         self.acc["n"] += 1
-        for k in ("critic_loss", "actor_loss", "auxiliary_loss", "q_mean"):
+        for k in ("critic_loss", "actor_loss", "auxiliary_loss", "q_mean", "actor_grad_norm"):
             if k in out and k in self.acc:  # [S, N] per member -> per-seed mean over agents
                 self.acc[k] += out[k].mean(-1).double()
 
@@ -314,7 +325,7 @@ class Trainer:
                         save_checkpoint(self.run_dir, self.state_dict())
                 t0, steps0 = time.perf_counter(), self.step
                 if bar is not None:
-                    bar.set_postfix(eval_return=f"{last_eval_return:.2f}", steps_per_s=f"{rate:.0f}")
+                    bar.set_postfix(eval_return=f"{last_eval_return:.2f}", saturation=f"{self.last_saturation:.2f}", steps_per_s=f"{rate:.0f}")
         if bar is not None:
             bar.close()
         if self.run_dir is not None:
@@ -338,9 +349,12 @@ class Trainer:
                 "actor_loss": float(acc["actor_loss"][i]) / n if n else math.nan,
                 "auxiliary_loss": float(acc["auxiliary_loss"][i]) / n if n and self.learner.aux_optimizer is not None else math.nan,
                 "q_mean": float(acc["q_mean"][i]) / n if n and "q_mean" in acc else math.nan,
+                "actor_grad_norm": float(acc["actor_grad_norm"][i]) / n if n and "actor_grad_norm" in acc else math.nan,
+                "action_saturation": float(res["action_saturation"][i]), "pre_tanh_abs": float(res["pre_tanh_abs"][i]),
                 "updates": self.updates, "env_steps_per_s": env_steps_per_s, "wall_time_s": self.wall_time,
             })
         self._reset_accumulators()
+        self.last_saturation = float(res["action_saturation"].mean())
         return float(res["return"].mean())
 
 

@@ -242,3 +242,22 @@ def test_authors_preset_trains_and_resumes(tmp_path):
     b = [(r["step"], r["seed"], r["eval_return"], r["critic_loss"], r["q_mean"]) for r in resumed.metrics]
     assert a == b
     assert all(np.isfinite(r["q_mean"]) for r in full.metrics)
+
+
+def test_round1_reading_is_bitwise_the_code_before_round_2():
+    """The presets with ROUND1_VALUES reproduce, bit for bit, the metrics the code of commit f639b94
+    (before the round-2 fields existed) wrote for the same runs (tests/data/round1_metrics_f639b94.json:
+    tiny preset, PP-N2, MADDPG and IS, seeds 0 and 1, 1,000 steps)."""
+    import json
+    from pathlib import Path
+
+    from is_core.config import ROUND1_VALUES
+
+    expected = json.loads((Path(__file__).parent / "data" / "round1_metrics_f639b94.json").read_text())
+    for scheme, rows in expected.items():
+        cfg = preset("tiny", env="PP-N2-v0", scheme=scheme, seeds=(0, 1), total_steps=1000, warmup_steps=300, eval_every=500,
+                     checkpoint_every=500, threads=1, **ROUND1_VALUES)
+        tr = Trainer(cfg)
+        tr.run()
+        got = [{k: r[k] for k in rows[0]} for r in tr.metrics]
+        assert json.dumps(got) == json.dumps(rows), scheme

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from is_core.config import preset
+from is_core.config import ROUND1_VALUES, preset
 import is_core.maddpg as maddpg
 from is_core.maddpg import MADDPG, SINGLE_BACKWARD_SCHEMES, to_members
 from is_core.schemes.base import SchemeContext
@@ -27,7 +27,8 @@ SIZES = {"PP-N2-v0": (2, 22), "PP-N3-v0": (3, 24), "PP-N4-v0": (4, 26)}  # n_age
 
 def make_pair(scheme, env, seeds=(0, 5), seed_index=1, **kw):
     n, o = SIZES[env]
-    cfg = preset("tiny", env=env, scheme=scheme, seeds=seeds, **kw).resolve()
+    # the reference implements the round-1 update (joint critic, PyTorch's Adam, target-network messages)
+    cfg = preset("tiny", env=env, scheme=scheme, seeds=seeds, **{**ROUND1_VALUES, **kw}).resolve()
     learner = MADDPG(SchemeContext(seeds=seeds, n_agents=n, obs_dim=o, action_dim=2, config=cfg))
     ref = reference.ReferenceMADDPG(n, o, 2, cfg, scheme).load_is_core(learner, seed_index)
     return learner, ref

@@ -160,3 +160,45 @@ def test_learning_beats_random_actions(scheme):
     assert gap > 10
     # every seed, not only the mean, closes at least half of the gap between random and scripted
     assert last.min() > ref["random"] + 0.5 * gap, (last.tolist(), ref)
+
+
+def test_evaluation_diagnostics_come_from_the_evaluation_actions():
+    """A hand-made actor whose pre-activation is (3, 0.1) everywhere: tanh(3) = 0.995 is saturated,
+    tanh(0.1) is not, so half the action components are saturated and the mean |pre-tanh| is 1.55."""
+    from is_core.config import preset
+    from is_core.train import Trainer, evaluate
+
+    tr = Trainer(preset("tiny", env="PP-N2-v0", scheme="maddpg", seeds=(0, 1), threads=1))
+    with torch.no_grad():
+        for layer in tr.learner.agents.actor.layers:
+            layer.weight.zero_()
+            layer.bias.zero_()
+        tr.learner.agents.actor.layers[-1].bias[..., 0] = 3.0
+        tr.learner.agents.actor.layers[-1].bias[..., 1] = 0.1
+    res = evaluate(tr.learner, "PP-N2-v0", (0, 1), 2, 7)
+    assert res["action_saturation"].tolist() == [0.5, 0.5]
+    torch.testing.assert_close(res["pre_tanh_abs"], torch.full((2,), 1.55))
+
+
+def test_metrics_rows_carry_the_diagnostics():
+    from is_core.config import preset
+    from is_core.train import Trainer
+
+    tr = Trainer(preset("tiny", env="PP-N2-v0", scheme="is", seeds=(0,), total_steps=1000, warmup_steps=200, threads=1))
+    tr.run()
+    for row in tr.metrics:
+        assert 0.0 <= row["action_saturation"] <= 1.0
+        assert row["pre_tanh_abs"] > 0
+        assert row["actor_grad_norm"] > 0 and row["q_mean"] == row["q_mean"]  # updates ran: finite, positive
+
+
+def test_train_help_prints_each_default_once(capsys):
+    import pytest as _pytest
+
+    from is_core.__main__ import main
+
+    with _pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines at the terminal width
+    assert "(default: " not in text
+    assert text.count("(default 0.15)") == 1  # exploration_sigma
