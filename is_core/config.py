@@ -81,6 +81,9 @@ class TrainConfig:
     warmup_messages: str = _f("zero", "messages during the random warm-up: computed (the scheme sends as usual) or zero (the authors' code sets them to 0)")
     update_after: typing.Optional[int] = _f(1, "stored rows per seed before the first gradient step; None: batch_size (a full batch without repeats); the authors' code updates from the first episode end on (1)")
     updates_per_episode: str = _f("ceil", "gradient steps per ended episode: fraction (episode_length / update_every, the remainder carried over) or ceil (the authors' `for j in range(ep_len): if j % update_every == 0`, 13 per 50-step episode)")
+    # ---- levers of the short-budget study (issue "short runs"): off in the paper and authors presets
+    action_reg: float = _f(0.0, "weight of the penalty action_reg * mean(pre-tanh action^2) added to the actor loss (Lowe et al.'s MADDPG code: 1e-3); 0 = off")
+    grad_clip: typing.Optional[float] = _f(None, "max L2 norm of each member's actor and critic gradient (clipped per seed and agent before Adam; Lowe et al.: 0.5); None = off")
     # ---- IS / ITGM details of the authors' code
     imagination_gradient: bool = _f(False, "IS: let the actor loss reach the policy and predictor weights through the imagined trajectory (the authors' code: only the policy's inputs inside the rollout are stop-gradient); False: the whole rollout is stop-gradient")
     first_step_action: str = _f("executed", "IS: action of step k = 0 in the attention's keys and values: executed (a^t) or policy (pi_i(o^t, m^{t-1}), the authors' code)")
@@ -172,6 +175,8 @@ class TrainConfig:
         need(self.checkpoint_every % self.eval_every == 0, "checkpoint_every", f"must be a multiple of eval_every ({self.eval_every}) so a resumed run logs the same evaluations")
         need(self.threads is None or self.threads >= 1, "threads", "None or an integer >= 1")
         need(self.update_after is None or self.update_after >= 1, "update_after", "None (= batch_size) or an integer >= 1")
+        need(self.action_reg >= 0.0, "action_reg", "must be >= 0 (0 = off)")
+        need(self.grad_clip is None or self.grad_clip > 0.0, "grad_clip", "None (off) or a norm > 0")
         for name, allowed in CHOICES.items():
             need(getattr(self, name) in allowed, name, f"allowed: {', '.join(allowed)}")
 

@@ -76,6 +76,40 @@ def plot_learning_curves(curves: pd.DataFrame, envs: Sequence[str], labels: Sequ
     return fig
 
 
+#: the diagnostics :func:`plot_diagnostics` draws, with their axis labels
+DIAGNOSTICS = {"eval_return": "evaluation return", "action_saturation": "share of |a| > 0.99 (evaluation)",
+               "q_mean": "mean Q(o, a) of the updates"}
+
+
+def plot_diagnostics(df: pd.DataFrame, by: str = "run", columns: dict[str, str] = DIAGNOSTICS):
+    """Return, action saturation and mean Q over environment steps, one line per ``by`` group
+    (default: per run folder), the mean over its seeds with the seeds' range shaded. ``df`` has
+    the columns of ``metrics.csv`` (e.g. :func:`is_core.experiments.load_results`); runs stored
+    before a column existed are left out of that panel. Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(columns), figsize=(5 * len(columns), 3.8), squeeze=False)
+    handles = {}
+    for ax, (col, title) in zip(axes[0], columns.items()):
+        if col in df.columns:
+            for k, (name, g) in enumerate(df.groupby(by, sort=False)):
+                per_step = g.groupby("step")[col]
+                mean = per_step.mean()
+                if mean.isna().all():
+                    continue
+                (line,) = ax.plot(mean.index, mean.values, lw=1.4, color=f"C{k % 10}")
+                ax.fill_between(mean.index, per_step.min().values, per_step.max().values, color=f"C{k % 10}", alpha=0.15, lw=0)
+                handles.setdefault(name, line)
+        ax.set_title(title)
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    if handles:
+        fig.legend(list(handles.values()), list(handles), loc="upper center", ncol=min(len(handles), 3), frameon=False,
+                   bbox_to_anchor=(0.5, 0.0), fontsize=8)
+    return fig
+
+
 def pp_positions(obs_vector: np.ndarray, n_agents: int) -> tuple[np.ndarray, np.ndarray]:
     """Predators ``[N, 2]`` and prey ``[9, 2]`` of one PP observation (removed prey read (0, 0))."""
     predators = obs_vector[: 2 * n_agents].reshape(n_agents, 2)

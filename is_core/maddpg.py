@@ -53,6 +53,22 @@ def actor_loss(q_own_action: torch.Tensor) -> torch.Tensor:
     return (-q_own_action).mean(dim=(-2, -1))
 
 
+def action_penalty(pre_activation: torch.Tensor, weight: float) -> torch.Tensor:
+    """``weight * E[u^2]`` of the actor's pre-tanh outputs ``u[S,N,B,A]`` -> ``[S,N]`` (``action_reg``)."""
+    return weight * pre_activation.pow(2).mean(dim=(-2, -1))
+
+
+@torch.no_grad()
+def clip_member_gradients(params: list[torch.Tensor], max_norm: float) -> torch.Tensor:
+    """Scale each member's gradient over ``params`` (stacked ``[S, N, ...]``) to an L2 norm of at most
+    ``max_norm`` (``grad_clip``); returns the norms before clipping, ``[S, N]``."""
+    norm = member_grad_norm(params)
+    scale = (max_norm / (norm + 1e-6)).clamp(max=1.0)
+    for p in params:
+        p.grad.mul_(scale.view(*scale.shape, *([1] * (p.dim() - 2))))
+    return norm
+
+
 @torch.no_grad()
 def polyak_update(target: list[torch.Tensor], online: list[torch.Tensor], polyak: float) -> None:
     """``target <- polyak * target + (1 - polyak) * online``, in place."""
@@ -227,7 +243,11 @@ class MADDPG(nn.Module):
             received = m_prev if cfg.per_agent_gradients else scale_gradient(m_prev, 1.0 / n)
         else:
             received = m_prev.detach()
-        own = self.agents.policy(b["obs"], received)
+        if cfg.action_reg > 0:
+            own_pre = self.agents.policy(b["obs"], received, pre_activation=True)
+            own = torch.tanh(own_pre)
+        else:
+            own = self.agents.policy(b["obs"], received)
         # the actor loss trains the actors only: the critics' weights are constants here
         if cfg.actor_loss_actions == "policy":
             # every agent's current action; with one summed loss the others' are constants for member i
@@ -236,6 +256,8 @@ class MADDPG(nn.Module):
             joint = joint_actions_with_own(b["act"], own)
         q_pi = self.critics(b["obs"], joint, detach_weights=True)
         out["actor_loss"] = actor_loss(q_pi)
+        if cfg.action_reg > 0:  # Lowe et al.'s p_reg: keeps the pre-activations (and tanh') away from saturation
+            out["actor_loss"] = out["actor_loss"] + action_penalty(own_pre, cfg.action_reg)
         policy_actions = own if cfg.per_agent_gradients else own.detach()
         aux = self.scheme.auxiliary_loss(b, policy=self.agents.policy, critic=self.critics, messages_prev=m_prev.detach(),
                                          policy_actions=policy_actions)
@@ -285,6 +307,7 @@ class MADDPG(nn.Module):
                 # members are independent: summing keeps each member's own gradient
                 _set_grads(params, torch.autograd.grad(loss.sum(), params, allow_unused=True))
         out["actor_grad_norm"] = member_grad_norm(list(self.agents.actor.parameters()))
+        self._clip_gradients()
         for opt in optimizers:
             opt.step()
         polyak_update(self._target, self._online, self.cfg.polyak)
@@ -304,6 +327,7 @@ class MADDPG(nn.Module):
         backward pass (``is_grads_batched``: a vmap over the one-hot output gradients)."""
         out, message_grads = self.per_agent_gradients(b)
         out["actor_grad_norm"] = member_grad_norm(list(self.agents.actor.parameters()))
+        self._clip_gradients()
         self.critic_optimizer.step()
         self.actor_optimizer.step()
         if self.aux_optimizer is not None:
@@ -375,6 +399,12 @@ class MADDPG(nn.Module):
         message_grads = [[zeros(p) if batched[id(p)] is None else batched[id(p)][l] for p in message_params]
                          for l in range(len(self.message_optimizers))]
         return out, message_grads
+
+    def _clip_gradients(self) -> None:
+        """``grad_clip``: each member's actor and critic gradients to at most that norm."""
+        if self.cfg.grad_clip is not None:
+            clip_member_gradients(list(self.agents.actor.parameters()), self.cfg.grad_clip)
+            clip_member_gradients(list(self.critics.parameters()), self.cfg.grad_clip)
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         """Every optimiser by name (for checkpoints)."""

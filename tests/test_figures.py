@@ -34,3 +34,19 @@ def test_learning_curves_legend_lists_every_label_of_every_panel_and_keeps_the_s
     assert len(cn.collections) == 1  # the 95% band
     assert any(t.get_text() == "no stored run" for t in empty.texts)
     plt.close(fig)
+
+
+def test_plot_diagnostics_draws_one_line_per_run_and_leaves_missing_columns_empty():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from is_core.figures import plot_diagnostics
+
+    df = pd.DataFrame({"run": ["a"] * 4 + ["b"] * 4, "seed": [0, 1, 0, 1] * 2, "step": [1, 1, 2, 2] * 2,
+                       "eval_return": [1.0, 3.0, 2.0, 4.0, 0, 0, 1, 1], "action_saturation": [0.1, 0.3, 0.2, 0.4] + [float("nan")] * 4,
+                       "q_mean": [1.0, 1.0, 2.0, 2.0, 3.0, 3.0, 4.0, 4.0]})
+    fig = plot_diagnostics(df)
+    ret, sat, q = fig.axes[:3]
+    assert len(ret.lines) == 2 and len(q.lines) == 2
+    assert len(sat.lines) == 1  # run b stored no saturation
+    assert list(ret.lines[0].get_ydata()) == [2.0, 3.0]  # the mean over seeds per step
