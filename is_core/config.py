@@ -176,9 +176,21 @@ class TrainConfig:
         need(self.threads is None or self.threads >= 1, "threads", "None or an integer >= 1")
         need(self.update_after is None or self.update_after >= 1, "update_after", "None (= batch_size) or an integer >= 1")
         need(self.action_reg >= 0.0, "action_reg", "must be >= 0 (0 = off)")
+        self._check_device()
         need(self.grad_clip is None or self.grad_clip > 0.0, "grad_clip", "None (off) or a norm > 0")
         for name, allowed in CHOICES.items():
             need(getattr(self, name) in allowed, name, f"allowed: {', '.join(allowed)}")
+
+    def _check_device(self) -> None:
+        import torch
+
+        try:
+            dev = torch.device(self.device)
+        except RuntimeError as e:
+            raise ValueError(f"device: {self.device!r} is not a torch device ({e}); e.g. cpu or cuda") from None
+        if dev.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"device: {self.device!r} is not available on this machine (torch.cuda.is_available() is False: "
+                             f"no CUDA device or a CPU-only torch build); use device=cpu")
 
     @property
     def min_replay_rows(self) -> int:

@@ -59,3 +59,12 @@ def test_grad_clip_is_applied_in_the_update():
 def test_levers_refuse_impossible_values(field, value):
     with pytest.raises(ValueError, match=field):
         preset("paper", **{field: value}).resolve()
+
+
+def test_cuda_is_refused_up_front_without_a_device():
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    with pytest.raises(ValueError, match="device: 'cuda' is not available"):
+        preset("paper", device="cuda").resolve()
+    with pytest.raises(ValueError, match="not a torch device"):
+        preset("paper", device="gpu0").resolve()
