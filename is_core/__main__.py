@@ -41,6 +41,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("run", type=Path, help="run folder")
     ev.add_argument("--episodes", type=int, default=None, help="evaluation episodes (default: the run's eval_episodes)")
     ev.add_argument("--eval-seed", type=int, default=None, help="evaluation seed (default: the run's eval_seed)")
+    sw = sub.add_parser("sweep", help="train the runs of named experiments (skip finished, resume partial), locally or on Ray",
+                        description="Train the runs of named experiments: finished runs are skipped, partial ones resume from "
+                                    "their checkpoints, missing ones are trained; one job = one run folder with its seeds stacked.")
+    sw.add_argument("names", nargs="*", metavar="NAME", help="experiments (see --list)")
+    sw.add_argument("--list", action="store_true", help="print the experiments with their job counts and exit")
+    sw.add_argument("--profile", default="book", help="budget, seeds and preset: ci, book_r1, book or full (default book)")
+    sw.add_argument("--backend", default="local", choices=["local", "ray"], help="local: a process pool; ray: one Ray task per job (default local)")
+    sw.add_argument("--workers", type=int, default=None, help="parallel jobs (local: default one per core; ray: CPUs of a local Ray instance)")
+    sw.add_argument("--address", default=None, help="Ray cluster address for ray.init (default: start a local Ray instance)")
+    sw.add_argument("--results", default="book/results", help="results root; with Ray on a cluster it must be a path every node sees (default book/results)")
+    sw.add_argument("--dry-run", action="store_true", help="print the jobs, their state and an estimated CPU time; train nothing")
     return parser
 
 
@@ -89,6 +100,24 @@ def main(argv: list[str] | None = None) -> int:
         ret = res["return"].tolist()
         print(json.dumps({"run": str(args.run), "eval_return": dict(zip(cfg.seeds, ret)), "mean": float(torch.tensor(ret).mean())}))
         return 0
+    if args.command == "sweep":
+        from . import sweep
+
+        try:
+            if args.list:
+                print(sweep.list_experiments(args.profile))
+                return 0
+            if not args.names:
+                parser.error("sweep: name one or more experiments (see --list)")
+            job_list = sweep.jobs(args.names, args.profile, args.results)
+        except ValueError as e:
+            parser.error(str(e))
+        if args.dry_run:
+            print(sweep.format_plan(sweep.plan(job_list, args.results)))
+            return 0
+        rows = sweep.run_sweep(job_list, backend=args.backend, workers=args.workers, address=args.address)
+        print(sweep.summary_table(rows))
+        return 1 if any(r["result"] == "failed" for r in rows) else 0
     return 2  # pragma: no cover
 
 

@@ -328,8 +328,9 @@ def recipe_fields(cfg: TrainConfig) -> dict[str, Any]:
 def recipe_name(cfg: TrainConfig) -> str:
     """The recipe of a run: ``""`` when its training maths are the paper preset's (``book`` is the
     paper's recipe with a denser evaluation, so it is ``""`` too), else the name of the first preset
-    (in :data:`~is_core.config.PRESETS` order) whose maths it has, else
-    ``custom-<hash of the fields that differ from the paper's>``."""
+    (in :data:`~is_core.config.PRESETS` order) whose maths it has, else the fields that differ from
+    the paper's (``action_reg=0.001+grad_clip=0.5``, up to three of them), else
+    ``custom-<hash of those fields>``."""
     fields = recipe_fields(cfg)
     if fields == recipe_fields(PRESETS["paper"]):
         return ""
@@ -340,6 +341,9 @@ def recipe_name(cfg: TrainConfig) -> str:
 
     paper = recipe_fields(PRESETS["paper"])
     diff = {k: v for k, v in fields.items() if paper.get(k) != v}
+    readable = "+".join(f"{k}={v if not isinstance(v, list) else '-'.join(map(str, v))}" for k, v in sorted(diff.items()))
+    if len(diff) <= 3 and len(readable) <= 60:
+        return readable
     return "custom-" + hashlib.sha256(json.dumps(diff, sort_keys=True, default=str).encode()).hexdigest()[:8]
 
 

@@ -81,8 +81,24 @@ def save_checkpoint(run_dir: Path, state: dict) -> None:
     atomic_write_bytes(Path(run_dir) / "checkpoint.pt", lambda f: torch.save(state, f))
 
 
+class CorruptCheckpoint(ValueError):
+    """A checkpoint file that cannot be read back (truncated, overwritten, not a checkpoint)."""
+
+
 def load_checkpoint(run_dir: Path, map_location="cpu") -> dict:
-    return torch.load(Path(run_dir) / "checkpoint.pt", map_location=map_location, weights_only=False)
+    """The state :func:`save_checkpoint` wrote; a damaged file raises :class:`CorruptCheckpoint`
+    naming it (instead of torch's unpickling traceback)."""
+    path = Path(run_dir) / "checkpoint.pt"
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=False)
+    except FileNotFoundError:
+        raise
+    except Exception as e:  # torch raises RuntimeError, EOFError, UnpicklingError, ... on a damaged file
+        raise CorruptCheckpoint(f"{path}: the checkpoint cannot be read ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'no detail'}); "
+                                f"delete the run folder to train it again, or restore the file") from None
+    if not isinstance(state, dict) or "learner" not in state or "loop" not in state:
+        raise CorruptCheckpoint(f"{path}: not a checkpoint of is_core.train.Trainer (keys: {sorted(state)[:8] if isinstance(state, dict) else type(state).__name__})")
+    return state
 
 
 def load_config(run_dir: str | Path) -> TrainConfig:

@@ -1,0 +1,387 @@
+"""Named experiments as data, and the sweep that trains them (``python -m is_core sweep``).
+
+An experiment is a list of run requests (setting, scheme variant, and for a recipe study the
+recipe's overrides); a profile sets the budget, the seeds and the preset. :func:`jobs` turns
+``(experiment, profile)`` into jobs, one run folder each (seeds stacked inside the job), named by
+:func:`is_core.experiments.run_name`, so a sweep, a figure notebook and the book find the same
+folders. :func:`run_sweep` skips finished runs, resumes partial ones from their checkpoints and
+trains the missing ones, on a local process pool (one worker per core, one torch thread each) or
+as Ray tasks. A lock file beside each run folder keeps two sweeps on the same results root from
+training the same run at once.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import socket
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .config import TrainConfig, preset
+from .experiments import RunRequest, resolve_results, run_name
+
+
+@dataclass(frozen=True)
+class Request:
+    """One run an experiment needs: a :class:`~is_core.experiments.RunRequest` plus, for a recipe
+    study, the overrides of the recipe (``(field, value)`` pairs) and, where the experiment fixes
+    them whatever the profile, its own preset, steps and seeds (``None``: the profile's)."""
+
+    env: str
+    scheme: str
+    horizon: int = 5
+    attention: bool = True
+    overrides: tuple = ()
+    preset: str | None = None
+    steps: int | None = None
+    seeds: tuple | None = None
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    description: str
+    requests: tuple
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Budget of a sweep: the preset, steps and seeds of every request that does not fix its own.
+    ``force`` makes the profile's values win over the requests' own (the ``ci`` profile: every job
+    runs for seconds)."""
+
+    preset: str
+    steps: int
+    seeds: tuple
+    force: bool = False
+
+
+PROFILES: dict[str, Profile] = {
+    "ci": Profile("smoke", 1_000, (0,), force=True),
+    "book_r1": Profile("book_r1", 30_000, (0, 1, 2)),
+    "book": Profile("book", 100_000, (0, 1, 2, 3, 4)),
+    "full": Profile("paper", 3_010_000, tuple(range(10))),
+}
+
+FIG3_SCHEMES = ("maddpg", "dial", "tarmac", "comm_oa", "atoc", "is")
+#: the candidate recipes of the short-budget study, screened on MADDPG first (name -> overrides)
+SHORT_CANDIDATES: dict[str, tuple] = {
+    "paper": (),
+    "action-reg": (("action_reg", 1e-3),),
+    "grad-clip": (("grad_clip", 0.5),),
+    "sigma-0.3": (("exploration_sigma", 0.3),),
+    "actor-lr-1e-4": (("actor_lr", 1e-4),),
+    "updates-x2": (("update_every", 2),),
+    "reg-clip": (("action_reg", 1e-3), ("grad_clip", 0.5)),
+}
+
+
+def _experiments() -> dict[str, Experiment]:
+    ex: list[Experiment] = []
+    for env, name in (("PP-N2-v0", "pp-n2"), ("PP-N3-v0", "pp-n3"), ("PP-N4-v0", "pp-n4"), ("CN-N3-v0", "cn-n3"),
+                      ("TJ-N3-v0", "tj-n3"), ("TJ-N4-v0", "tj-n4")):
+        ex.append(Experiment(f"fig3-{name}", f"Fig. 3: the six schemes on {env}", tuple(Request(env, s) for s in FIG3_SCHEMES)))
+    for env, name in (("PP-N4-v0", "pp-n4"), ("TJ-N3-v0", "tj-n3")):
+        ex.append(Experiment(f"fig4-{name}", f"Fig. 4: IS with H = 3, 5, 7 and without attention on {env}",
+                             tuple(Request(env, "is", h) for h in (3, 5, 7)) + (Request(env, "is", 5, False),)))
+    for env, name in (("PP-N2-v0", "pp-n2"), ("PP-N3-v0", "pp-n3")):
+        ex.append(Experiment(f"fig6-{name}", f"Fig. 6: MADDPG, MADDPG-p and IS on {env}",
+                             tuple(Request(env, s) for s in ("maddpg", "maddpg_p", "is"))))
+    ex.append(Experiment("table1", "Table 1 and Fig. 5: IS on PP N=3, fully and partially observable",
+                         (Request("PP-N3-v0", "is"), Request("PP-N3-PO-v0", "is"))))
+    ex.append(Experiment("short-budget", "The short-budget study, screening: MADDPG on PP-N2, 5 seeds, 50,000 steps, "
+                         "the paper preset against each candidate recipe",
+                         tuple(Request("PP-N2-v0", "maddpg", overrides=o, preset="book", steps=50_000, seeds=(0, 1, 2, 3, 4))
+                               for o in SHORT_CANDIDATES.values())))
+    ex.append(Experiment("authors-parity", "IS on PP-N2 beside the authors' curve: the authors and paper presets, 3 seeds, "
+                         "100,000 steps",
+                         tuple(Request("PP-N2-v0", "is", preset=p, steps=100_000, seeds=(0, 1, 2)) for p in ("authors", "book"))))
+    return {e.name: e for e in ex}
+
+
+#: every named experiment; notebooks, the book driver and the sweep command read runs from here
+EXPERIMENTS: dict[str, Experiment] = _experiments()
+
+
+@dataclass(frozen=True)
+class Job:
+    """One run folder to make: its config (seeds stacked) and where it goes."""
+
+    experiment: str
+    config: TrainConfig
+    run_dir: Path
+
+    @property
+    def name(self) -> str:
+        return self.run_dir.name
+
+
+def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "book/results") -> list[Job]:
+    """The jobs of the named experiments under ``profile``, without duplicates (two experiments
+    that need the same run share its job)."""
+    unknown = [n for n in names if n not in EXPERIMENTS]
+    if unknown:
+        raise ValueError(f"unknown experiment(s) {unknown}; allowed: {', '.join(EXPERIMENTS)}")
+    if profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
+    prof = PROFILES[profile]
+    root = resolve_results(results)
+    out: dict[str, Job] = {}
+    for name in names:
+        for r in EXPERIMENTS[name].requests:
+            own = not prof.force
+            base = preset(r.preset if (own and r.preset) else prof.preset)
+            steps = r.steps if (own and r.steps) else prof.steps
+            seeds = r.seeds if (own and r.seeds) else prof.seeds
+            cfg = RunRequest(r.env, r.scheme, r.horizon, r.attention).config(base, seeds, steps)
+            cfg = cfg.replace(progress=False, threads=1, **dict(r.overrides)).resolve()
+            run_dir = root / run_name(cfg)
+            out.setdefault(run_dir.name, Job(name, cfg, run_dir))
+    return list(out.values())
+
+
+def job_state(job: Job) -> str:
+    """``done`` (reached its total steps), ``partial`` (a checkpoint to resume from) or ``missing``."""
+    from .runs import load_metrics, reached_total_steps
+
+    d = job.run_dir
+    if (d / "metrics.csv").exists() and reached_total_steps(load_metrics(d), job.config.total_steps):
+        return "done"
+    if (d / "checkpoint.pt").exists():
+        return "partial"
+    return "missing"
+
+
+# ----------------------------------------------------------------------------- estimates
+def measured_rate(job: Job, results: str | Path) -> float | None:
+    """Environment steps per second over all seeds (``env_steps_per_s``) of the stored runs of the
+    same scheme and recipe below ``results`` (median), or of the same scheme; ``None`` if none."""
+    from .runs import load_all_metrics
+
+    df = load_all_metrics(resolve_results(results), complete_only=False)
+    if df.empty:
+        return None
+    same = df[df["scheme"] == job.config.scheme]
+    from .config import recipe_name
+
+    recipe = same[same["recipe"] == recipe_name(job.config)]
+    for pool in (recipe, same):
+        rates = pool["env_steps_per_s"].dropna()
+        if len(rates):
+            return float(rates.median())
+    return None
+
+
+def remaining_steps(job: Job) -> int:
+    """Environment steps per seed still to train (from the last checkpoint's step)."""
+    from .runs import load_metrics
+
+    state = job_state(job)
+    if state == "done":
+        return 0
+    done = 0
+    if state == "partial" and (job.run_dir / "metrics.csv").exists():
+        m = load_metrics(job.run_dir)
+        done = int(m["step"].max()) if len(m) else 0
+        done -= done % job.config.checkpoint_every  # a resume restarts from the last checkpoint
+    return job.config.total_steps - done
+
+
+def plan(job_list: Sequence[Job], results: str | Path) -> list[dict[str, Any]]:
+    """One row per job for ``--dry-run``: folder, steps, seeds, state and the estimated CPU hours
+    (remaining seed-steps over the measured rate of :func:`measured_rate`, one core per job)."""
+    rows = []
+    for j in job_list:
+        rate = measured_rate(j, results)
+        seed_steps = remaining_steps(j) * len(j.config.seeds)
+        rows.append({"experiment": j.experiment, "run": j.name, "steps": j.config.total_steps,
+                     "seeds": " ".join(map(str, j.config.seeds)), "state": job_state(j),
+                     "cpu_hours": seed_steps / rate / 3600 if rate else math.nan})
+    return rows
+
+
+# ----------------------------------------------------------------------------- locks
+class RunLocked(RuntimeError):
+    """Another live process trains this run folder."""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+@dataclass
+class RunLock:
+    """``<run folder>.lock`` beside the run folder, created exclusively; holds pid, host and time.
+    A lock whose process is gone (same host) is stale and taken over."""
+
+    run_dir: Path
+    path: Path = field(init=False)
+
+    def __post_init__(self):
+        self.path = self.run_dir.with_name(self.run_dir.name + ".lock")
+
+    def acquire(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        me = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.time()}
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                try:
+                    held = json.loads(self.path.read_text())
+                except (OSError, ValueError):
+                    held = {}
+                if held.get("host") == me["host"] and isinstance(held.get("pid"), int) and not _alive(held["pid"]):
+                    self.path.unlink(missing_ok=True)  # stale: its process is gone
+                    continue
+                raise RunLocked(f"{self.run_dir.name}: locked by process {held.get('pid')} on {held.get('host')} "
+                                f"({self.path}); skipped") from None
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+            return
+        raise RunLocked(f"{self.run_dir.name}: could not take the lock {self.path}")
+
+    def release(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+    def __enter__(self):
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+# ----------------------------------------------------------------------------- running
+def run_job(config: dict, run_dir: str) -> dict[str, Any]:
+    """Train one job to its end in this process (skip if done, resume if partial); what a worker runs.
+    Returns ``{"run", "result": done|skipped, "steps", "seconds"}``; raises on failure."""
+    import torch
+
+    torch.set_num_threads(1)
+    from .train import train
+
+    cfg = TrainConfig.from_dict(config).resolve()
+    job = Job("", cfg, Path(run_dir))
+    t0 = time.perf_counter()
+    with RunLock(job.run_dir):
+        state = job_state(job)
+        if state == "done":
+            return {"run": job.name, "result": "skipped", "steps": cfg.total_steps, "seconds": 0.0}
+        if state == "missing" and job.run_dir.exists():
+            shutil.rmtree(job.run_dir)  # killed before its first checkpoint: nothing to resume
+        trainer = train(cfg, job.run_dir, resume=state == "partial")
+    return {"run": job.name, "result": "done", "steps": trainer.step, "seconds": time.perf_counter() - t0}
+
+
+def _failure(job: Job, exc: BaseException) -> dict[str, Any]:
+    last = (str(exc).strip().splitlines() or [type(exc).__name__])[-1]
+    result = "locked" if isinstance(exc, RunLocked) else "failed"
+    return {"run": job.name, "result": result, "steps": None, "seconds": None, "detail": f"{type(exc).__name__}: {last}"}
+
+
+def run_sweep(job_list: Sequence[Job], backend: str = "local", workers: int | None = None, address: str | None = None,
+              progress: bool = True, echo=print) -> list[dict[str, Any]]:
+    """Run every job; a failing job is reported and the others go on. Returns one row per job
+    (``result``: done, skipped, failed or locked, with ``detail`` for the last two)."""
+    todo = [j for j in job_list if job_state(j) != "done"]
+    rows = [{"run": j.name, "result": "skipped", "steps": j.config.total_steps, "seconds": 0.0} for j in job_list if j not in todo]
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(job_list), initial=len(rows), unit="job", desc="sweep")
+
+    def finished(row):
+        rows.append(row)
+        echo(f"[{row['result']}] {row['run']}" + (f" ({row['detail']})" if row.get("detail") else
+                                                  f" ({row['seconds']:.0f} s)" if row.get("seconds") else ""))
+        if bar is not None:
+            bar.update(1)
+
+    if backend == "local":
+        _run_local(todo, workers or os.cpu_count() or 1, finished)
+    elif backend == "ray":
+        _run_ray(todo, workers, address, finished)
+    else:
+        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+    if bar is not None:
+        bar.close()
+    order = {j.name: k for k, j in enumerate(job_list)}
+    return sorted(rows, key=lambda r: order.get(r["run"], 0))
+
+
+def _run_local(todo: Sequence[Job], workers: int, finished) -> None:
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    if not todo:
+        return
+    with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(run_job, j.config.to_dict(), str(j.run_dir)): j for j in todo}
+        for fut in cf.as_completed(futures):
+            job = futures[fut]
+            try:
+                finished(fut.result())
+            except BaseException as e:  # noqa: BLE001 - a worker's failure is a row, not the end of the sweep
+                finished(_failure(job, e))
+
+
+def _run_ray(todo: Sequence[Job], workers: int | None, address: str | None, finished) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("the ray backend needs Ray: pip install 'ray>=2,<3' (requirements.txt pins it)") from None
+    if not ray.is_initialized():
+        ray.init(address=address, num_cpus=None if address else (workers or os.cpu_count()), include_dashboard=False,
+                 log_to_driver=False)
+    task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)(run_job)
+    refs = {task.remote(j.config.to_dict(), str(j.run_dir)): j for j in todo}
+    pending = list(refs)
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        job = refs[ready[0]]
+        try:
+            finished(ray.get(ready[0]))
+        except BaseException as e:  # noqa: BLE001
+            cause = getattr(e, "cause", None) or e
+            finished(_failure(job, cause))
+
+
+def summary_table(rows: Sequence[dict[str, Any]]) -> str:
+    """A plain-text summary of :func:`run_sweep`'s rows (counts, then the failed and locked jobs)."""
+    counts = {k: sum(r["result"] == k for r in rows) for k in ("done", "skipped", "failed", "locked")}
+    lines = ["sweep: " + ", ".join(f"{v} {k}" for k, v in counts.items())]
+    for r in rows:
+        if r["result"] in ("failed", "locked"):
+            lines.append(f"  {r['result']:7s} {r['run']}: {r.get('detail', '')}")
+    return "\n".join(lines)
+
+
+def format_plan(rows: Sequence[dict[str, Any]]) -> str:
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    total = df["cpu_hours"].sum(min_count=1)
+    text = df.to_string(index=False, float_format=lambda x: f"{x:.2f}")
+    unknown = int(df["cpu_hours"].isna().sum())
+    return text + f"\nestimated CPU time: {total:.2f} h" + (f" (+ {unknown} job(s) of a scheme with no stored run to measure)" if unknown else "")
+
+
+def list_experiments(profile: str = "book") -> str:
+    lines = []
+    for name, e in EXPERIMENTS.items():
+        n = len(jobs([name], profile, "/nonexistent-results-root"))
+        lines.append(f"{name:16s} {n:3d} job(s)  {e.description}")
+    return "\n".join(lines)

@@ -1,0 +1,148 @@
+"""The sweep: experiments as data, skip / resume / train, locks, failures, damaged checkpoints."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from is_core import sweep
+from is_core.config import preset
+from is_core.runs import CorruptCheckpoint, load_checkpoint, load_metrics
+from is_core.train import Trainer
+
+ROOT = Path(__file__).resolve().parents[1]
+COMPARED = ["step", "seed", "eval_return", "train_return", "critic_loss", "actor_loss", "q_mean", "action_saturation", "updates"]
+
+
+def _job(tmp_path, name="a", scheme="maddpg", **kw) -> sweep.Job:
+    cfg = preset("smoke", env="PP-N2-v0", scheme=scheme, seeds=(0, 1), total_steps=1000, warmup_steps=300, eval_every=250,
+                 checkpoint_every=250, progress=False, threads=1, **kw).resolve()
+    return sweep.Job("test", cfg, tmp_path / name)
+
+
+def test_every_named_experiment_of_the_issue_exists_and_lists_its_grid():
+    names = {"fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4", "fig3-cn-n3", "fig3-tj-n3", "fig3-tj-n4", "fig4-pp-n4", "fig4-tj-n3",
+             "fig6-pp-n2", "fig6-pp-n3", "table1", "short-budget"}
+    assert names <= set(sweep.EXPERIMENTS)
+    jobs = sweep.jobs(["fig3-pp-n3"], "book_r1", "book/results")
+    assert [j.config.scheme for j in jobs] == list(sweep.FIG3_SCHEMES)
+    assert all(j.config.total_steps == 30_000 and j.config.seeds == (0, 1, 2) for j in jobs)
+    # the book_r1 profile names exactly the stored round-1 folders: the dry run finds them done
+    rows = sweep.plan(jobs, "book/results")
+    assert [r["state"] for r in rows] == ["done"] * 6
+    assert all(r["cpu_hours"] == 0 for r in rows)
+    fig4 = sweep.jobs(["fig4-pp-n4"], "ci", "runs/x")
+    assert [(j.config.horizon, j.config.attention) for j in fig4] == [(3, True), (5, True), (7, True), (5, False)]
+    assert all(j.config.total_steps == 1_000 and j.config.preset == "smoke" for j in fig4)  # ci forces its budget
+
+
+def test_shared_runs_are_one_job_and_unknown_names_are_refused():
+    both = sweep.jobs(["fig6-pp-n2", "fig3-pp-n2"], "book", "runs/x")
+    assert len(both) == 6 + 1  # MADDPG and IS are in both experiments; MADDPG-p is extra
+    with pytest.raises(ValueError, match="unknown experiment"):
+        sweep.jobs(["fig9"], "book")
+    with pytest.raises(ValueError, match="unknown profile"):
+        sweep.jobs(["table1"], "huge")
+
+
+def test_sweep_trains_missing_then_skips_finished(tmp_path):
+    jobs = [_job(tmp_path, "a"), _job(tmp_path, "b", scheme="is")]
+    rows = sweep.run_sweep(jobs, workers=2, progress=False, echo=lambda *_: None)
+    assert [r["result"] for r in rows] == ["done", "done"]
+    assert [sweep.job_state(j) for j in jobs] == ["done", "done"]
+    again = sweep.run_sweep(jobs, workers=2, progress=False, echo=lambda *_: None)
+    assert [r["result"] for r in again] == ["skipped", "skipped"]
+    assert not any(p.suffix == ".lock" for p in tmp_path.iterdir())  # locks are released
+
+
+def test_partial_run_resumes_to_the_metrics_of_an_uninterrupted_run(tmp_path):
+    full = _job(tmp_path, "full")
+    Trainer(full.config, full.run_dir).run()
+    part = _job(tmp_path, "part")
+    Trainer(part.config.replace(total_steps=500), part.run_dir).run()  # stops after its checkpoint at 500
+    assert sweep.job_state(part) == "partial"
+    rows = sweep.run_sweep([part], workers=1, progress=False, echo=lambda *_: None)
+    assert rows[0]["result"] == "done"
+    a, b = load_metrics(full.run_dir)[COMPARED], load_metrics(part.run_dir)[COMPARED]
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_job_killed_with_sigkill_ends_with_the_same_metrics_after_a_rerun(tmp_path):
+    job = _job(tmp_path, "killed")
+    ref = _job(tmp_path, "ref")
+    Trainer(ref.config, ref.run_dir).run()
+    code = (f"import json; from is_core.sweep import run_job; "
+            f"run_job(json.loads({json.dumps(json.dumps(job.config.to_dict()))}), {str(job.run_dir)!r})")
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, start_new_session=True)
+    deadline = time.time() + 300
+    while not (job.run_dir / "checkpoint.pt").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert sweep.job_state(job) in ("partial", "done")
+    rows = sweep.run_sweep([job], workers=1, progress=False, echo=lambda *_: None)  # the dead process's lock is stale
+    assert rows[0]["result"] in ("done", "skipped")
+    pd.testing.assert_frame_equal(load_metrics(ref.run_dir)[COMPARED], load_metrics(job.run_dir)[COMPARED])
+
+
+def test_a_failing_job_is_reported_and_the_others_finish(tmp_path):
+    good = _job(tmp_path, "good")
+    (tmp_path / "blocked").write_text("a file where the run folder should be")
+    bad = _job(tmp_path, "blocked")
+    rows = sweep.run_sweep([bad, good], workers=2, progress=False, echo=lambda *_: None)
+    by = {r["run"]: r for r in rows}
+    assert by["good"]["result"] == "done"
+    assert by["blocked"]["result"] == "failed" and by["blocked"]["detail"]
+    assert "1 failed" in sweep.summary_table(rows)
+
+
+def test_the_lock_refuses_a_second_trainer_and_a_stale_lock_is_taken_over(tmp_path):
+    job = _job(tmp_path, "locked")
+    with sweep.RunLock(job.run_dir):
+        with pytest.raises(sweep.RunLocked, match=f"locked by process {os.getpid()}"):
+            sweep.run_job(job.config.to_dict(), str(job.run_dir))
+        rows = sweep.run_sweep([job], workers=1, progress=False, echo=lambda *_: None)
+        assert rows[0]["result"] == "locked" and str(os.getpid()) in rows[0]["detail"]
+    assert not job.run_dir.exists()
+    # a lock left by a process that is gone does not block
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    lock = sweep.RunLock(job.run_dir)
+    lock.path.write_text(json.dumps({"pid": dead.pid, "host": __import__("socket").gethostname(), "since": 0}))
+    lock.acquire()
+    assert json.loads(lock.path.read_text())["pid"] == os.getpid()
+    lock.release()
+
+
+def test_a_truncated_checkpoint_is_refused_with_its_file_name(tmp_path):
+    job = _job(tmp_path, "trunc")
+    Trainer(job.config.replace(total_steps=500), job.run_dir).run()
+    ck = job.run_dir / "checkpoint.pt"
+    ck.write_bytes(ck.read_bytes()[:1000])
+    with pytest.raises(CorruptCheckpoint, match=str(ck)):
+        load_checkpoint(job.run_dir)
+    with pytest.raises(CorruptCheckpoint, match="cannot be read"):
+        Trainer(job.config, job.run_dir, resume=True)
+    rows = sweep.run_sweep([job, _job(tmp_path, "fine")], workers=2, progress=False, echo=lambda *_: None)
+    by = {r["run"]: r for r in rows}
+    assert by["trunc"]["result"] == "failed" and "checkpoint.pt" in by["trunc"]["detail"]
+    assert by["fine"]["result"] == "done"
+
+
+def test_cli_list_and_dry_run(tmp_path, capsys):
+    from is_core.__main__ import main
+
+    assert main(["sweep", "--list"]) == 0
+    out = capsys.readouterr().out
+    assert "short-budget" in out and "fig3-tj-n4" in out
+    assert main(["sweep", "fig6-pp-n3", "--profile", "ci", "--results", str(tmp_path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("missing") == 3 and "estimated CPU time" in out
+    assert not any(tmp_path.iterdir())  # a dry run trains nothing
