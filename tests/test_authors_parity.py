@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from is_core import parity
-from is_core.config import AUTHORS_UPDATE, CHOICES, PRESETS, TrainConfig, preset
+from is_core.config import AUTHORS_UPDATE, CHOICES, PAPER_DECISIONS, PRESETS, ROUND1_VALUES, TrainConfig, preset
 from is_core.optim import TFAdam
 from is_core.train import Trainer
 
@@ -117,10 +117,15 @@ def test_parity_fails_without_one_authors_detail(recording, field, value):
 
 # ----------------------------------------------------------------------------- the fields themselves
 def test_authors_preset_sets_every_authors_field_and_nothing_else_of_the_recipe():
-    paper, authors = PRESETS["paper"], PRESETS["authors"]
+    paper, authors, r1 = PRESETS["paper"], PRESETS["authors"], PRESETS["paper_r1"]
     for k, v in AUTHORS_UPDATE.items():
         assert getattr(authors, k) == v
-        assert getattr(paper, k) != v, f"{k}: the paper preset should keep its own reading"
+        if k in PAPER_DECISIONS:  # the paper is silent: the paper preset follows the code since round 2
+            assert getattr(paper, k) == v == PAPER_DECISIONS[k], k
+            assert getattr(r1, k) == ROUND1_VALUES[k] != v, k
+        else:  # the paper's text, or a slip of the code: the paper preset keeps its own reading
+            assert getattr(paper, k) != v, f"{k}: the paper preset should keep its own reading"
+    assert set(PAPER_DECISIONS) == set(ROUND1_VALUES) <= set(AUTHORS_UPDATE)
     # the recipe numbers stay the paper's (lr, batch, polyak, noise, ...): only the update details differ
     for f in ("actor_lr", "critic_lr", "predictor_lr", "batch_size", "polyak", "gamma", "exploration_sigma", "warmup_steps",
               "update_every", "hidden", "predictor_hidden", "horizon"):
