@@ -141,7 +141,8 @@ def test_choice_fields_refuse_unknown_values(name):
 def test_update_after_must_be_positive():
     with pytest.raises(ValueError, match="update_after"):
         preset("paper", update_after=0).resolve()
-    assert preset("paper").resolve().min_replay_rows == 128
+    assert preset("paper_r1").resolve().min_replay_rows == 128  # round 1: a full batch
+    assert preset("paper").resolve().min_replay_rows == 1  # since round 2, as the authors' code
     assert preset("authors").resolve().min_replay_rows == 1
 
 
@@ -195,8 +196,8 @@ def test_authors_schedule_skips_first_rows_and_updates_from_the_first_episode():
     assert tr.updates == 26
 
 
-def test_paper_schedule_is_unchanged():
-    tr = Trainer(preset("paper", env="PP-N2-v0", scheme="is", seeds=(0,), total_steps=150, warmup_steps=120, eval_every=50,
+def test_round1_schedule_is_unchanged():
+    tr = Trainer(preset("paper_r1", env="PP-N2-v0", scheme="is", seeds=(0,), total_steps=150, warmup_steps=120, eval_every=50,
                         checkpoint_every=50, buffer_size=1000, batch_size=16, progress=False, threads=1))
     for _ in range(50):
         tr.collect()
