@@ -267,3 +267,17 @@ def test_round1_reading_is_bitwise_the_code_before_round_2():
         tr.run()
         got = [{k: r[k] for k in rows[0]} for r in tr.metrics]
         assert json.dumps(got) == json.dumps(rows), scheme
+
+
+@pytest.mark.parametrize("scheme", ["maddpg", "is", "dial", "tarmac", "comm_oa", "atoc", "maddpg_p"])
+def test_authors_preset_trains_every_scheme(scheme):
+    """The authors' update details apply to every scheme (per-agent gradients, their schedule): 300 steps of
+    PP-N3 with 50-step episodes give 6 episode ends x 13 updates, and finite losses and Q."""
+    cfg = preset("authors", env="PP-N3-v0", scheme=scheme, seeds=(0, 1), total_steps=300, warmup_steps=150, eval_every=150,
+                 checkpoint_every=150, buffer_size=1000, batch_size=16, hidden=(16, 16), predictor_hidden=(16, 16),
+                 action_predictor_hidden=(16, 16), eval_episodes=1, progress=False, threads=1)
+    tr = Trainer(cfg)
+    tr.run()
+    assert tr.updates == 6 * 13
+    last = tr.metrics[-1]
+    assert np.isfinite(last["q_mean"]) and np.isfinite(last["critic_loss"]) and np.isfinite(last["actor_grad_norm"])
