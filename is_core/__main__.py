@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
 
         try:
             if args.list:
-                print(sweep.list_experiments(args.profile))
+                print(sweep.list_experiments(args.profile, args.results))
                 return 0
             if not args.names:
                 parser.error("sweep: name one or more experiments (see --list)")

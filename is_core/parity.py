@@ -160,9 +160,8 @@ def forward_tensors(learner: MADDPG, rows: dict[str, torch.Tensor]) -> dict[str,
     put("model_trj_x3", states)
     put("model_x3", delta)
     for h, head in enumerate(heads):
-        for i, v in enumerate(_per_agent(head(obs3))):
-            out[f"om_x3_{i}_{h}"] = v
-            out[f"om_{i}_{h}"] = _per_agent(head(b["obs"]))[i]
+        for i, (v3, v) in enumerate(zip(_per_agent(head(obs3)), _per_agent(head(b["obs"])))):
+            out[f"om_x3_{i}_{h}"], out[f"om_{i}_{h}"] = v3, v
     own = policy(b["obs"], m_tilde)
     put("pi", own)
     put("q", learner.critics(b["obs"], all_agents(b["act"])))
@@ -192,7 +191,7 @@ def forward_tensors(learner: MADDPG, rows: dict[str, torch.Tensor]) -> dict[str,
     return out
 
 
-#: the authors' optimiser names -> (which of our gradients, variable scope)
+#: the authors' optimiser names, by the network they train (``<i>pi``, ``<i>q``, ``<i>model``, ``<i>om``)
 OPTIMIZERS = ("pi", "q", "model", "om")
 
 
@@ -308,8 +307,6 @@ def parity_errors(path: str | Path = DEFAULT_RECORDING) -> list[dict[str, Any]]:
 def parity_table(path: str | Path = DEFAULT_RECORDING):
     """:func:`parity_errors` summarised per group (a pandas DataFrame): tensors compared, the
     largest error, which tensor has it, and the largest recorded magnitude."""
-    import pandas as pd
-
     df = pd.DataFrame(parity_errors(path))
     worst = df.loc[df.groupby("group", sort=False)["max_abs_err"].idxmax()]
     summary = df.groupby("group", sort=False).agg(tensors=("name", "size"), max_abs_value=("max_abs_value", "max"))

@@ -379,9 +379,10 @@ def format_plan(rows: Sequence[dict[str, Any]]) -> str:
     return text + f"\nestimated CPU time: {total:.2f} h" + (f" (+ {unknown} job(s) of a scheme with no stored run to measure)" if unknown else "")
 
 
-def list_experiments(profile: str = "book") -> str:
+def list_experiments(profile: str = "book", results: str | Path = "book/results") -> str:
+    """One line per experiment: its name, job count under ``profile`` and description."""
     lines = []
     for name, e in EXPERIMENTS.items():
-        n = len(jobs([name], profile, "/nonexistent-results-root"))
+        n = len(jobs([name], profile, results))
         lines.append(f"{name:16s} {n:3d} job(s)  {e.description}")
     return "\n".join(lines)
