@@ -69,16 +69,20 @@ PROFILES: dict[str, Profile] = {
 }
 
 FIG3_SCHEMES = ("maddpg", "dial", "tarmac", "comm_oa", "atoc", "is")
-#: the candidate recipes of the short-budget study, screened on MADDPG first (name -> overrides)
+#: the candidate recipes of the short-budget study, screened on MADDPG first (name -> overrides).
+#: Not screened, for want of CPU time: two gradient steps per four environment steps
+#: (``update_every=2``, 1.6x the cost of a run), n-step returns, TD3's smoothing and delay.
 SHORT_CANDIDATES: dict[str, tuple] = {
     "paper": (),
     "action-reg": (("action_reg", 1e-3),),
     "grad-clip": (("grad_clip", 0.5),),
     "sigma-0.3": (("exploration_sigma", 0.3),),
     "actor-lr-1e-4": (("actor_lr", 1e-4),),
-    "updates-x2": (("update_every", 2),),
     "reg-clip": (("action_reg", 1e-3), ("grad_clip", 0.5)),
 }
+
+#: the candidates that the second stage runs with IS (the paper preset and the screen's best)
+SHORT_IS_CANDIDATES: tuple = ("paper",)
 
 
 def _experiments() -> dict[str, Experiment]:
@@ -98,6 +102,10 @@ def _experiments() -> dict[str, Experiment]:
                          "the paper preset against each candidate recipe",
                          tuple(Request("PP-N2-v0", "maddpg", overrides=o, preset="book", steps=50_000, seeds=(0, 1, 2, 3, 4))
                                for o in SHORT_CANDIDATES.values())))
+    ex.append(Experiment("short-budget-is", "The short-budget study, second stage: IS on PP-N2, 5 seeds, 50,000 steps, "
+                         "the paper preset and the best candidates of the MADDPG screen",
+                         tuple(Request("PP-N2-v0", "is", overrides=SHORT_CANDIDATES[c], preset="book", steps=50_000,
+                                       seeds=(0, 1, 2, 3, 4)) for c in SHORT_IS_CANDIDATES)))
     ex.append(Experiment("authors-parity", "IS on PP-N2 beside the authors' curve: the authors and paper presets, 3 seeds, "
                          "100,000 steps",
                          tuple(Request("PP-N2-v0", "is", preset=p, steps=100_000, seeds=(0, 1, 2)) for p in ("authors", "book"))))

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import torch
 
@@ -87,7 +87,8 @@ SATURATION = 0.99
 
 @torch.no_grad()
 def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int, device="cpu",
-             record: bool = False) -> dict[str, Any]:
+             record: bool = False, *, send: Callable | None = None,
+             deliver: Callable[[torch.Tensor], torch.Tensor] | None = None) -> dict[str, Any]:
     """Run ``episodes`` evaluation episodes per seed with the deterministic policy.
 
     Every seed plays the same episodes (its environments are reset with ``eval_seed``).
@@ -96,7 +97,12 @@ def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int,
     "pre_tanh_abs": [S] mean |pre-activation| of those actions}``;
     with ``record=True`` also the per-step ``obs[T+1,S,E,N,O]``, ``actions``, ``rewards`` and the
     scheme's extras (e.g. IS attention ``[T,S,N,E,H]`` and trajectories).
+
+    The message ablations of :mod:`is_core.analysis` replace two steps: ``send(o, a, m^{t-1},
+    training=False) -> (m^t, extras)`` (default ``learner.agents.send``) and ``deliver(m^t)``, what
+    the agents receive at ``t + 1`` (default the messages themselves).
     """
+    send = learner.agents.send if send is None else send
     ev = SeedEnvs(env_id, seeds, episodes, device, same_seed=eval_seed)
     obs = ev.reset()
     s, e, n, _ = obs.shape
@@ -111,18 +117,17 @@ def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int,
         act = torch.tanh(pre)
         saturated += (act.abs() > SATURATION).flatten(1).to(obs.dtype).mean(-1)
         pre_abs += pre.abs().flatten(1).mean(-1)
-        msg, extras = learner.agents.send(o, act, received, training=False)
+        msg, extras = send(o, act, received, training=False)
         obs, reward, term, trunc, final = ev.step(_to_env(act))
         total += reward.mean(dim=-1).mean(dim=-1)  # per-agent mean, averaged over episodes
         if record:
-            log["obs"][-1] = log["obs"][-1]
             log["obs"].append(final)
             log["actions"].append(_to_env(act))
             log["rewards"].append(reward)
             log["messages"].append(_to_env(msg))
             for k, v in extras.items():
                 log.setdefault(k, []).append(v)
-        received = msg
+        received = msg if deliver is None else deliver(msg)
     steps = ev.episode_length
     out: dict[str, Any] = {"return": total.cpu(), "action_saturation": (saturated / steps).cpu(), "pre_tanh_abs": (pre_abs / steps).cpu()}
     if record:

@@ -1,0 +1,203 @@
+"""Beyond the paper: do the receivers act on the messages, and how good is the imagined trajectory?
+
+Message ablation (:func:`message_ablation`): the deterministic evaluation of a trained run, once
+with the messages as trained and once per ablation of what the agents receive at ``t + 1``
+(:data:`ABLATIONS`): zeroed, shuffled between agents (a random derangement of the senders per
+step and episode), the messages of ``k`` steps earlier, and for IS the message made from the true
+step repeated H times in place of the imagined trajectory. Every variant plays the same
+evaluation episodes, so the drop ``intact - ablated`` is paired per seed.
+
+Imagined-trajectory accuracy (:func:`imagination_accuracy`): on recorded evaluation episodes, the
+error of the imagined observation and action ``k`` steps ahead against what the agent then
+observed and did, over the error of "stand still" (predicting ``o_{t+k} = o_t``, ``a_{t+k} = a_t``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+import torch
+
+from .experiments import mean_ci95, variant_label
+
+#: the ablations of what the agents receive; ``true-step`` only for IS
+ABLATIONS = ("zeroed", "shuffled", "delayed-1", "delayed-5", "true-step")
+#: the schemes that communicate (MADDPG and MADDPG-p send nothing)
+COMMUNICATING = ("is", "dial", "tarmac", "atoc", "comm_oa")
+
+
+def zeroed(msg: torch.Tensor) -> torch.Tensor:
+    """Every agent receives zeros."""
+    return torch.zeros_like(msg)
+
+
+def derangement(rows: int, n: int, generator: torch.Generator) -> torch.Tensor:
+    """``[rows, n]`` permutations of ``0..n-1`` with no fixed point, uniform among those (rejection);
+    for ``n = 1`` the identity (there is no other agent)."""
+    perm = torch.argsort(torch.rand(rows, n, generator=generator), dim=1)
+    if n == 1:
+        return perm
+    ident = torch.arange(n)
+    bad = (perm == ident).any(1)
+    while bad.any():
+        perm[bad] = torch.argsort(torch.rand(int(bad.sum()), n, generator=generator), dim=1)
+        bad = (perm == ident).any(1)
+    return perm
+
+
+class Shuffled:
+    """Agent ``i`` receives, in sender ``j``'s slot, the message that sender ``perm[j]`` sent; one
+    derangement per step and per (seed, episode) row, drawn from ``seed``."""
+
+    def __init__(self, seed: int = 0):
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def __call__(self, msg: torch.Tensor) -> torch.Tensor:
+        s, n, e, d = msg.shape
+        perm = derangement(s * e, n, self.generator).reshape(s, e, n).transpose(1, 2).to(msg.device)  # [S, N, E]
+        return torch.gather(msg, 1, perm.unsqueeze(-1).expand(s, n, e, d))
+
+
+class Delayed:
+    """The agents receive at ``t + 1`` the messages of ``t - k`` (zeros before the episode's start)."""
+
+    def __init__(self, k: int):
+        self.k, self.history = k, []
+
+    def __call__(self, msg: torch.Tensor) -> torch.Tensor:
+        self.history.append(msg)
+        if len(self.history) > self.k:
+            return self.history[-1 - self.k]
+        return torch.zeros_like(msg)
+
+
+def true_step_send(learner) -> Callable:
+    """IS's ``send`` with the imagined trajectory replaced by the true step ``tau_t`` repeated H times
+    (the attention module and its weights unchanged)."""
+    from .schemes.intention_sharing import attention_message
+
+    scheme = learner.agents.scheme
+    h = scheme.itgm.horizon
+
+    def send(obs, act, received, *, training):
+        tau = scheme.itgm.rollout(obs, act, received, learner.agents.policy, horizon=1)  # [S,N,B,1,O+A]
+        traj = tau.expand(-1, -1, -1, h, -1)
+        message, alpha = attention_message(traj, received, scheme.w_q, scheme.w_k, scheme.w_v, scheme.attention)
+        return message, {"attention": alpha}
+
+    return send
+
+
+def ablation_hooks(variant: str, learner, seed: int = 0) -> dict:
+    """The ``send``/``deliver`` keywords of :func:`is_core.train.evaluate` for ``variant``
+    (``intact`` or one of :data:`ABLATIONS`)."""
+    if variant == "intact":
+        return {}
+    if variant == "zeroed":
+        return {"deliver": zeroed}
+    if variant == "shuffled":
+        return {"deliver": Shuffled(seed)}
+    if variant.startswith("delayed-"):
+        return {"deliver": Delayed(int(variant.split("-", 1)[1]))}
+    if variant == "true-step":
+        if learner.agents.scheme.name != "is":
+            raise ValueError("the true-step ablation replaces IS's imagined trajectory; it applies to scheme 'is' only")
+        return {"send": true_step_send(learner)}
+    raise ValueError(f"unknown message ablation {variant!r}; allowed: intact, {', '.join(ABLATIONS)}")
+
+
+def ablation_returns(learner, env_id: str, seeds: Sequence[int], episodes: int, eval_seed: int,
+                     variants: Sequence[str], seed: int = 0) -> pd.DataFrame:
+    """Evaluation return per seed of ``learner`` for ``intact`` and each of ``variants`` (same episodes):
+    columns ``seed, variant, eval_return, drop`` (``drop = intact - variant``, per seed)."""
+    from .train import evaluate
+
+    rows, intact = [], None
+    for variant in ("intact", *[v for v in variants if v != "intact"]):
+        ret = evaluate(learner, env_id, seeds, episodes, eval_seed, **ablation_hooks(variant, learner, seed))["return"]
+        intact = ret if intact is None else intact
+        rows += [{"seed": s, "variant": variant, "eval_return": float(r), "drop": float(i - r)}
+                 for s, r, i in zip(seeds, ret, intact)]
+    return pd.DataFrame(rows)
+
+
+def message_ablation(results: str | Path, runs: Sequence[str], episodes: int = 10, eval_seed: int | None = None,
+                     seed: int = 0) -> pd.DataFrame:
+    """:func:`ablation_returns` for each run folder of ``runs`` below ``results`` (every ablation that
+    applies to its scheme), with the run's ``run, env, scheme, label, step`` columns."""
+    from .experiments import resolve_results
+    from .runs import load_metrics
+    from .train import load_learner
+
+    frames = []
+    root = resolve_results(results)
+    for run in runs:
+        learner, cfg = load_learner(root / run)
+        variants = [v for v in ABLATIONS if v != "true-step" or cfg.scheme == "is"]
+        df = ablation_returns(learner, cfg.env, cfg.seeds, episodes, cfg.eval_seed if eval_seed is None else eval_seed,
+                              variants, seed)
+        frames.append(df.assign(run=run, env=cfg.env, scheme=cfg.scheme, label=variant_label(cfg.scheme, cfg.horizon, cfg.attention),
+                                step=int(load_metrics(root / run)["step"].max())))
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def ablation_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per setting, scheme and ablation: the intact return, the mean drop with its 95% Student-t
+    interval over seeds, and ``significant`` (the interval excludes zero)."""
+    rows = []
+    for (env, label, variant), g in df[df["variant"] != "intact"].groupby(["env", "label", "variant"], sort=False):
+        m, lo, hi = mean_ci95(g["drop"].tolist())
+        intact = df[(df["env"] == env) & (df["label"] == label) & (df["variant"] == "intact")]["eval_return"]
+        rows.append({"env": env, "label": label, "variant": variant, "intact": float(intact.mean()), "drop": m, "low": lo,
+                     "high": hi, "n_seeds": len(g), "significant": bool(lo > 0 or hi < 0)})
+    return pd.DataFrame(rows)
+
+
+# ----------------------------------------------------------------------------- imagination
+def imagination_accuracy(record: dict) -> pd.DataFrame:
+    """Per seed and imagined step ``k = 1..H-1``: the mean Euclidean error of the imagined
+    observation and action against the agent's true ``o_{t+k}`` and ``a_{t+k}`` (its own policy,
+    the other agents' real actions), over every agent, episode and time ``t <= T - 1 - k``; the same
+    for "stand still" (``o_t``, ``a_t``); and their ratio (below 1: better than standing still).
+
+    ``record`` from :func:`is_core.train.evaluate` with ``record=True``: ``obs[T+1,S,E,N,O]``,
+    ``actions[T,S,E,N,A]``, ``trajectory[T,S,N,E,H,O+A]``. Columns ``seed, k, quantity, error,
+    standstill, ratio``."""
+    obs = torch.as_tensor(record["obs"]).transpose(2, 3)          # [T+1, S, N, E, O]
+    act = torch.as_tensor(record["actions"]).transpose(2, 3)      # [T, S, N, E, A]
+    traj = torch.as_tensor(record["trajectory"])                  # [T, S, N, E, H, O+A]
+    t_len, h, o_dim = traj.shape[0], traj.shape[4], obs.shape[-1]
+    rows = []
+    for k in range(1, h):
+        t = t_len - k  # times 0..T-1-k
+        for quantity, imagined, truth in (("observation", traj[:t, ..., k, :o_dim], obs[k:k + t]),
+                                          ("action", traj[:t, ..., k, o_dim:], act[k:k + t])):
+            still = (obs if quantity == "observation" else act)[:t]
+            err = (imagined - truth).norm(dim=-1).mean(dim=(0, 2, 3))      # [S]
+            base = (still - truth).norm(dim=-1).mean(dim=(0, 2, 3))
+            for s in range(err.shape[0]):
+                rows.append({"seed": s, "k": k, "quantity": quantity, "error": float(err[s]), "standstill": float(base[s]),
+                             "ratio": float(err[s] / base[s]) if base[s] > 0 else float("nan")})
+    return pd.DataFrame(rows)
+
+
+def accuracy_summary(acc: pd.DataFrame) -> pd.DataFrame:
+    """Mean ratio per ``quantity`` and ``k`` with its 95% interval over seeds (plus any grouping columns)."""
+    keys = [c for c in ("env", "run") if c in acc.columns] + ["quantity", "k"]
+    rows = []
+    for key, g in acc.groupby(keys, sort=False):
+        m, lo, hi = mean_ci95(g["ratio"].tolist())
+        rows.append({**dict(zip(keys, key)), "ratio": m, "low": lo, "high": hi, "error": float(g["error"].mean()),
+                     "standstill": float(g["standstill"].mean()), "n_seeds": len(g)})
+    return pd.DataFrame(rows)
+
+
+def attention_over_time(record: dict) -> pd.DataFrame:
+    """IS's attention weights per episode step ``t`` and imagined step ``k`` (``k = 0`` the true step),
+    averaged over agents and episodes, per seed: columns ``seed, t, k, weight``."""
+    alpha = torch.as_tensor(record["attention"]).mean(dim=(2, 3))  # [T, S, H]
+    t_len, s, h = alpha.shape
+    t, seed, k = np.meshgrid(np.arange(t_len), np.arange(s), np.arange(h), indexing="ij")
+    return pd.DataFrame({"seed": seed.ravel(), "t": t.ravel(), "k": k.ravel(), "weight": alpha.numpy().ravel()})

@@ -1,0 +1,159 @@
+"""Message ablations and imagined-trajectory accuracy: they change only the messages, and they
+measure what they say (hand-made learners and records with known answers)."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from is_core import analysis as an
+from is_core import envs
+from is_core.config import preset
+from is_core.maddpg import MADDPG
+from is_core.schemes.base import SchemeContext
+from is_core.train import evaluate
+
+ENV, SEEDS, EPISODES, EVAL_SEED = "PP-N2-v0", (0, 1), 4, 77
+
+
+class HandMade:
+    """A learner whose messages are the PP heuristic's action for the sender's observation, and whose
+    policy either plays the received message (``copies=True``: the action of its own slot) or the
+    heuristic of its own observation, ignoring the messages."""
+
+    def __init__(self, copies: bool):
+        self.env = envs.make(ENV, EPISODES)
+        self.copies = copies
+        scheme = SimpleNamespace(message_dim=self.env.action_dim, name="hand-made")
+        self.scheme = scheme
+        self.agents = SimpleNamespace(policy=self.policy, send=self.send, scheme=scheme)
+
+    def _heuristic(self, o):  # members layout [S, N, E, O] -> [S, N, E, A]
+        return torch.stack([self.env.heuristic(o[s].transpose(0, 1)).transpose(0, 1) for s in range(o.shape[0])])
+
+    def policy(self, o, received, pre_activation=False):
+        a = received if self.copies else self._heuristic(o)
+        pre = torch.atanh(a.clamp(-0.999, 0.999))
+        return pre if pre_activation else torch.tanh(pre)
+
+    def send(self, o, act, received, *, training):
+        return self._heuristic(o), {}
+
+
+class Still(HandMade):
+    """Zero actions whatever it receives: the return of a copier that receives zeros."""
+
+    def policy(self, o, received, pre_activation=False):
+        return torch.zeros(*o.shape[:-1], self.env.action_dim)
+
+
+def _returns(learner, variants):
+    return an.ablation_returns(learner, ENV, SEEDS, EPISODES, EVAL_SEED, variants).set_index(["variant", "seed"])
+
+
+def test_a_policy_that_ignores_the_messages_shows_zero_drop_under_every_ablation():
+    df = _returns(HandMade(copies=False), ["zeroed", "shuffled", "delayed-1", "delayed-5"])
+    assert (df["drop"] == 0).all()
+    assert df.loc["intact", "eval_return"].min() > 6.0  # the heuristic catches prey: the test is not vacuous
+
+
+def test_a_policy_that_copies_its_message_loses_everything_when_the_messages_are_zeroed():
+    df = _returns(HandMade(copies=True), ["zeroed", "delayed-1"])
+    still = evaluate(Still(copies=True), ENV, SEEDS, EPISODES, EVAL_SEED)["return"]
+    intact = torch.tensor(df.loc["intact", "eval_return"].tolist())
+    zeroed = torch.tensor(df.loc["zeroed", "eval_return"].tolist())
+    assert torch.equal(zeroed, still.to(zeroed.dtype))                   # zeroed messages = standing still
+    assert torch.allclose(torch.tensor(df.loc["zeroed", "drop"].tolist()), intact - still.to(intact.dtype))
+    assert (intact > still).all()                                         # the full drop is a real one
+    assert (df.loc["delayed-1", "drop"] != 0).any()                       # a stale message changes the play
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5])
+def test_derangement_is_a_permutation_without_fixed_points(n):
+    perm = an.derangement(500, n, torch.Generator().manual_seed(3))
+    assert torch.equal(perm.sort(1).values, torch.arange(n).expand(500, n))
+    if n > 1:
+        assert not (perm == torch.arange(n)).any()
+    if n >= 3:  # more than one derangement is drawn
+        assert len({tuple(r) for r in perm.tolist()}) > 1
+
+
+def test_shuffling_moves_every_message_and_loses_or_duplicates_none():
+    msg = torch.arange(2 * 3 * 4 * 5, dtype=torch.float32).reshape(2, 3, 4, 5)  # [S, N, E, d], all distinct
+    out = an.Shuffled(seed=1)(msg)
+    assert out.shape == msg.shape
+    for s in range(2):
+        for e in range(4):
+            sent, got = msg[s, :, e], out[s, :, e]
+            assert sorted(map(tuple, got.tolist())) == sorted(map(tuple, sent.tolist()))  # a permutation of the senders
+            assert all(not torch.equal(got[i], sent[i]) for i in range(3))              # none in its own slot
+
+
+def test_delayed_messages_are_those_of_k_steps_earlier_and_zeros_before():
+    d = an.Delayed(2)
+    ms = [torch.full((1, 2, 1, 3), float(t + 1)) for t in range(5)]
+    got = [d(m) for m in ms]
+    assert all(torch.equal(g, torch.zeros_like(g)) for g in got[:2])
+    assert [float(g[0, 0, 0, 0]) for g in got[2:]] == [1.0, 2.0, 3.0]
+
+
+def _is_learner(horizon):
+    cfg = preset("paper", env=ENV, scheme="is", seeds=SEEDS, horizon=horizon).resolve()
+    env = envs.make(ENV, 1)
+    return MADDPG(SchemeContext(seeds=SEEDS, n_agents=env.n_agents, obs_dim=env.obs_dim, action_dim=env.action_dim, config=cfg))
+
+
+def test_true_step_changes_nothing_when_h_is_1_and_the_message_when_h_is_5():
+    df1 = _returns(_is_learner(1), ["true-step"])
+    assert (df1["drop"] == 0).all()
+    learner = _is_learner(5)
+    o = torch.randn(2, 2, 3, learner.ctx.obs_dim)
+    a, r = torch.rand(2, 2, 3, 2) * 2 - 1, torch.randn(2, 2, 3, learner.scheme.message_dim)
+    intact, _ = learner.agents.send(o, a, r, training=False)
+    ablated, extras = an.true_step_send(learner)(o, a, r, training=False)
+    assert intact.shape == ablated.shape and not torch.allclose(intact, ablated)
+    assert torch.allclose(extras["attention"].sum(-1), torch.ones(2, 2, 3))
+    with pytest.raises(ValueError, match="scheme 'is' only"):
+        an.ablation_hooks("true-step", HandMade(True))
+    with pytest.raises(ValueError, match="allowed: intact, zeroed"):
+        an.ablation_hooks("reversed", HandMade(True))
+
+
+def _record(t_len=3, h=3):
+    """One seed, one agent, one episode, O = A = 1: obs o_t = t, action a_t = 10 t."""
+    obs = torch.arange(t_len + 1, dtype=torch.float32).reshape(t_len + 1, 1, 1, 1, 1)
+    act = 10 * torch.arange(t_len, dtype=torch.float32).reshape(t_len, 1, 1, 1, 1)
+    traj = torch.zeros(t_len, 1, 1, 1, h, 2)
+    for t in range(t_len):
+        for k in range(h):
+            traj[t, 0, 0, 0, k] = torch.tensor([t + k, 10.0 * (t + k)])  # the perfect imagination
+    return {"obs": obs, "actions": act, "trajectory": traj}
+
+
+def test_a_perfect_imagination_has_zero_error():
+    acc = an.imagination_accuracy(_record())
+    assert (acc["error"] == 0).all() and (acc["ratio"] == 0).all()
+    assert sorted(acc["k"].unique()) == [1, 2]
+
+
+def test_accuracy_matches_a_hand_computation_on_a_two_step_example():
+    rec = _record(t_len=3, h=3)
+    rec["trajectory"][:, ..., 1, 0] += torch.tensor([1.0, -3.0, 5.0]).reshape(3, 1, 1, 1)  # imagined o_{t+1} off by 1, -3, (5)
+    acc = an.imagination_accuracy(rec).set_index(["quantity", "k"])
+    # k = 1 uses t = 0, 1 (t <= T - 1 - k): errors |1|, |-3| -> 2; standing still is off by 1 each step
+    assert acc.loc[("observation", 1), "error"] == pytest.approx(2.0)
+    assert acc.loc[("observation", 1), "standstill"] == pytest.approx(1.0)
+    assert acc.loc[("observation", 1), "ratio"] == pytest.approx(2.0)
+    # k = 2 uses t = 0 only: exact, standing still off by 2; actions are exact, standing still off by 10 k
+    assert acc.loc[("observation", 2), "error"] == 0 and acc.loc[("observation", 2), "standstill"] == pytest.approx(2.0)
+    assert acc.loc[("action", 2), "standstill"] == pytest.approx(20.0) and acc.loc[("action", 1), "ratio"] == 0
+
+
+def test_attention_over_time_keeps_the_weights_of_each_step():
+    alpha = torch.softmax(torch.randn(6, 2, 3, 4, 5), dim=-1)  # [T, S, N, E, H]
+    df = an.attention_over_time({"attention": alpha})
+    assert len(df) == 6 * 2 * 5
+    sums = df.groupby(["seed", "t"])["weight"].sum()
+    assert sums.to_numpy() == pytest.approx(1.0, abs=1e-6)
+    assert df.query("seed == 1 and t == 4 and k == 2")["weight"].item() == pytest.approx(float(alpha[4, 1, :, :, 2].mean()))

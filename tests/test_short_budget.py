@@ -1,0 +1,69 @@
+"""The short-budget study's table, bar and run lookup (on hand-made metrics with known answers)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from is_core import short_budget as sb
+from is_core import sweep
+from is_core.experiments import run_name
+
+
+def _rows(scheme, candidate, finals, steps=50_000, saturation=0.1):
+    """Two evaluations per seed (at steps/2 and at steps) whose last returns are ``finals``."""
+    rows = []
+    for seed, final in enumerate(finals):
+        for step, value in ((steps // 2, 0.0), (steps, final)):
+            rows.append({"scheme": scheme, "candidate": candidate, "seed": seed, "step": step, "eval_return": value,
+                         "action_saturation": saturation, "pre_tanh_abs": 2.0, "q_mean": 5.0 + seed})
+    return rows
+
+
+def test_every_candidate_maps_to_the_folder_suffix_the_sweep_writes():
+    recipes = sb.candidate_recipes()
+    assert set(recipes.values()) == set(sweep.SHORT_CANDIDATES)
+    assert recipes[""] == "paper"  # the paper preset's maths have no suffix
+    folders = {j.run_dir.name for j in sweep.jobs(["short-budget"], "book")}
+    for recipe in recipes:
+        assert any(name.endswith(f"__{recipe}") if recipe else "steps__seeds0-1-2-3-4" == name[-len("steps__seeds0-1-2-3-4"):]
+                   for name in folders), recipe
+    # and the screen's folder names are run_name of the configs, so study_results finds them by recipe
+    assert all(j.run_dir.name == run_name(j.config) for j in sweep.jobs(["short-budget"], "book"))
+
+
+def test_table_mean_interval_seeds_above_random_and_the_bar():
+    random = 6.0
+    df = pd.DataFrame(_rows("maddpg", "good", [14.0, 15.0, 16.0, 15.0, 15.0])
+                      + _rows("maddpg", "paper", [2.0, 4.0, 6.0, 8.0, 10.0])
+                      + _rows("maddpg", "saturated", [14.0, 15.0, 16.0, 15.0, 15.0], saturation=0.8)
+                      + _rows("maddpg", "short", [20.0, 21.0], steps=30_000))
+    t = sb.study_table(df, random).set_index("candidate")
+    good = t.loc["good"]
+    assert good["final_return"] == pytest.approx(15.0)
+    half = 2.776 * np.std([14, 15, 16, 15, 15], ddof=1) / math.sqrt(5)  # t_{0.975, 4}
+    assert good["low"] == pytest.approx(15.0 - half, rel=1e-3) and good["high"] == pytest.approx(15.0 + half, rel=1e-3)
+    assert good["seeds_above_random"] == 5 and good["bar_met"] is True
+    assert t.loc["paper", "seeds_above_random"] == 2  # 8 and 10 > 6; 6 is not above
+    assert t.loc["paper", "bar_met"] is False
+    assert t.loc["saturated", "bar_met"] is False  # returns pass, saturation 0.8 >= 0.5 fails
+    assert t.loc["short", "bar_met"] is None and t.loc["short", "step"] == 30_000  # not judged before 50k
+    assert t.loc["good", "q_mean"] == pytest.approx(7.0)
+    assert sb.best_candidates(sb.study_table(df, random), k=2) == ["good", "saturated"]
+
+
+def test_a_mean_above_the_bar_with_a_low_end_below_it_does_not_meet_it():
+    t = sb.study_table(pd.DataFrame(_rows("is", "wide", [30.0, 0.0, 30.0, 0.0, 30.0])), 6.0)
+    assert t.loc[0, "final_return"] == pytest.approx(18.0) and t.loc[0, "low"] < 12.0
+    assert t.loc[0, "bar_met"] == False  # noqa: E712 (numpy bool)
+
+
+def test_the_authors_curve_is_appended_up_to_the_study_length():
+    df = pd.DataFrame(_rows("is", "paper", [1.0, 2.0]))
+    anchors = pd.DataFrame({"source": "authors", "seed": [0, 0, 0], "step": [25_000, 50_000, 75_000],
+                            "eval_return": [3.0, 4.0, 5.0], "train_return": 1.0, "q_mean": [1.0, 2.0, 3.0]})
+    out = sb.with_authors(df, anchors)
+    a = out[out["candidate"] == "authors' code, IS"]
+    assert a["step"].tolist() == [25_000, 50_000] and a["eval_return"].tolist() == [3.0, 4.0]
