@@ -126,7 +126,9 @@ def ablation_returns(learner, env_id: str, seeds: Sequence[int], episodes: int, 
 def message_ablation(results: str | Path, runs: Sequence[str], episodes: int = 10, eval_seed: int | None = None,
                      seed: int = 0) -> pd.DataFrame:
     """:func:`ablation_returns` for each run folder of ``runs`` below ``results`` (every ablation that
-    applies to its scheme), with the run's ``run, env, scheme, label, step`` columns."""
+    applies to its scheme), with the run's ``run, env, scheme, recipe, step`` columns and a ``label``
+    naming scheme, recipe and budget ("IS (paper, 100k)")."""
+    from .config import recipe_name
     from .experiments import resolve_results
     from .runs import load_metrics
     from .train import load_learner
@@ -138,8 +140,9 @@ def message_ablation(results: str | Path, runs: Sequence[str], episodes: int = 1
         variants = [v for v in ABLATIONS if v != "true-step" or cfg.scheme == "is"]
         df = ablation_returns(learner, cfg.env, cfg.seeds, episodes, cfg.eval_seed if eval_seed is None else eval_seed,
                               variants, seed)
-        frames.append(df.assign(run=run, env=cfg.env, scheme=cfg.scheme, label=variant_label(cfg.scheme, cfg.horizon, cfg.attention),
-                                step=int(load_metrics(root / run)["step"].max())))
+        step, recipe = int(load_metrics(root / run)["step"].max()), recipe_name(cfg)
+        label = f"{variant_label(cfg.scheme, cfg.horizon, cfg.attention)} ({recipe or 'paper'}, {step // 1000}k)"
+        frames.append(df.assign(run=run, env=cfg.env, scheme=cfg.scheme, recipe=recipe, step=step, label=label))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
@@ -201,3 +204,76 @@ def attention_over_time(record: dict) -> pd.DataFrame:
     t_len, s, h = alpha.shape
     t, seed, k = np.meshgrid(np.arange(t_len), np.arange(s), np.arange(h), indexing="ij")
     return pd.DataFrame({"seed": seed.ravel(), "t": t.ravel(), "k": k.ravel(), "weight": alpha.numpy().ravel()})
+
+
+def stored_runs(results: str | Path, envs: Sequence[str], schemes: Sequence[str] = COMMUNICATING,
+                recipes: Sequence[str] | None = None) -> list[str]:
+    """The finished run folders (with their final ``weights.pt``) below ``results`` of ``schemes`` on
+    ``envs`` (H = 5 with attention: the Fig. 4 variants are left out), of ``recipes`` only when given
+    (``""`` is the paper preset's), in the order envs x schemes."""
+    from .experiments import resolve_results
+    from .runs import find_runs, load_config
+    from .config import recipe_name
+
+    found = []
+    for run in find_runs(resolve_results(results)):
+        cfg = load_config(run)
+        if cfg.env in envs and cfg.scheme in schemes and cfg.horizon == 5 and cfg.attention \
+                and (recipes is None or recipe_name(cfg) in recipes) and (run / "weights.pt").exists():
+            found.append((list(envs).index(cfg.env), list(schemes).index(cfg.scheme), run.name))
+    return [name for *_, name in sorted(found)]
+
+
+def save_table(df: pd.DataFrame, name: str, directory: str | Path | None = None) -> Path:
+    """Write ``df`` as ``<directory>/<name>.csv`` (default ``book/executed/data``, beside the executed
+    notebooks, where the book's pages link it) and return the path."""
+    from .experiments import project_root
+
+    directory = project_root() / "book" / "executed" / "data" if directory is None else Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{name}.csv"
+    df.to_csv(path, index=False)
+    return path
+
+
+def imagination_study(results: str | Path, runs: Sequence[str], episodes: int = 10) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """For each IS run folder of ``runs``: its final weights' evaluation episodes recorded, then
+    :func:`imagination_accuracy` and :func:`attention_over_time`, each with ``run, env`` columns."""
+    from .experiments import resolve_results
+    from .train import evaluate, load_learner
+
+    accs, atts = [], []
+    root = resolve_results(results)
+    for run in runs:
+        learner, cfg = load_learner(root / run)
+        if cfg.scheme != "is":
+            raise ValueError(f"{run} is a {cfg.scheme} run; the imagined trajectory exists only in scheme 'is'")
+        record = evaluate(learner, cfg.env, cfg.seeds, episodes, cfg.eval_seed, record=True)
+        accs.append(imagination_accuracy(record).assign(run=run, env=cfg.env))
+        atts.append(attention_over_time(record).assign(run=run, env=cfg.env))
+    return pd.concat(accs, ignore_index=True), pd.concat(atts, ignore_index=True)
+
+
+def steps_table(acc: pd.DataFrame, attention: pd.DataFrame) -> pd.DataFrame:
+    """Per run and imagined step ``k``: the mean attention weight beside the observation's and the
+    action's error ratio (k = 0 is the true step: ratio 0 by definition, left empty)."""
+    w = attention.groupby(["run", "k"])["weight"].mean().rename("attention")
+    r = acc.groupby(["run", "quantity", "k"])["ratio"].mean().unstack("quantity")
+    r.columns = [f"{q}_ratio" for q in r.columns]
+    return w.to_frame().join(r, how="left").reset_index()
+
+
+def reading_check(table: pd.DataFrame) -> pd.DataFrame:
+    """Per run: the most attended imagined step, the best-predicted one (lowest observation ratio),
+    and whether the farthest step is both the most attended and better than standing still (the
+    paper's reading of Table 1: it says where the agent is going)."""
+    rows = []
+    for run, g in table.groupby("run", sort=False):
+        future = g[g["k"] > 0]
+        far = future.loc[future["k"].idxmax()]
+        rows.append({"run": run, "most_attended_k": int(g.loc[g["attention"].idxmax(), "k"]),
+                     "best_predicted_k": int(future.loc[future["observation_ratio"].idxmin(), "k"]),
+                     "farthest_k": int(far["k"]), "farthest_attention": float(far["attention"]),
+                     "farthest_observation_ratio": float(far["observation_ratio"]),
+                     "reading_holds": bool(g["attention"].idxmax() == far.name and far["observation_ratio"] < 1.0)})
+    return pd.DataFrame(rows)

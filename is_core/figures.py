@@ -183,3 +183,74 @@ def table2(envs: Sequence[str] = ("PP", "CN", "TJ"), schemes: Sequence[str] = ("
     df = pd.DataFrame(table).T
     df.columns = [SCHEME_LABELS.get(s, s) for s in schemes]
     return df
+
+
+def plot_message_ablation(summary: pd.DataFrame, env: str):
+    """The message ablations on one setting: per run (``label``), the mean drop of the evaluation
+    return under each ablation with its 95% interval over seeds (:func:`is_core.analysis.ablation_summary`).
+    A bar above zero: the ablation costs return. Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    s = summary[summary["env"] == env]
+    labels, variants = list(dict.fromkeys(s["label"])), list(dict.fromkeys(s["variant"]))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(labels) * len(variants) / 2), 3.8))
+    width = 0.8 / max(len(variants), 1)
+    for j, variant in enumerate(variants):
+        v = s[s["variant"] == variant].set_index("label").reindex(labels)
+        x = np.arange(len(labels)) + (j - (len(variants) - 1) / 2) * width
+        err = np.vstack([v["drop"] - v["low"], v["high"] - v["drop"]])
+        ax.bar(x, v["drop"], width, yerr=np.nan_to_num(err), capsize=2, label=variant, color=f"C{j}")
+    ax.axhline(0, color="black", lw=0.8)
+    ax.set_xticks(np.arange(len(labels)), labels, rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("drop of the evaluation return")
+    ax.set_title(f"Message ablations, {env}")
+    ax.legend(fontsize=8, ncol=min(len(variants), 5), frameon=False)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_imagination_accuracy(summary: pd.DataFrame, weights: pd.DataFrame | None = None):
+    """Imagined-trajectory error over the "stand still" error per imagined step ``k``, one line per
+    ``run`` and quantity (:func:`is_core.analysis.accuracy_summary`), with 95% intervals; with
+    ``weights`` (columns ``run, k, weight``) the mean attention weight per step in a second panel."""
+    import matplotlib.pyplot as plt
+
+    panels = 2 if weights is not None else 1
+    fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels, 3.8), squeeze=False)
+    ax = axes[0, 0]
+    for j, ((run, quantity), g) in enumerate(summary.groupby(["run", "quantity"], sort=False)):
+        ax.errorbar(g["k"], g["ratio"], yerr=np.nan_to_num(np.vstack([g["ratio"] - g["low"], g["high"] - g["ratio"]])),
+                    marker="o", capsize=3, label=f"{run}: {quantity}", color=f"C{j}")
+    ax.axhline(1.0, color="black", lw=0.8, ls="--")
+    ax.set_xlabel("imagined step k")
+    ax.set_ylabel("error / stand-still error")
+    ax.legend(fontsize=7, frameon=False)
+    ax.grid(alpha=0.3)
+    if weights is not None:
+        ax2 = axes[0, 1]
+        for j, (run, g) in enumerate(weights.groupby("run", sort=False)):
+            w = g.groupby("k")["weight"].mean()
+            ax2.plot(w.index, w.values, marker="s", label=run, color=f"C{j}")
+        ax2.set_xlabel("imagined step k (0: the true step)")
+        ax2.set_ylabel("mean attention weight")
+        ax2.legend(fontsize=7, frameon=False)
+        ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_attention_over_time(df: pd.DataFrame, title: str = ""):
+    """IS's attention weight per imagined step ``k`` (rows) and episode step ``t`` (columns),
+    averaged over seeds (:func:`is_core.analysis.attention_over_time`). Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    grid = df.groupby(["k", "t"])["weight"].mean().unstack("t")
+    fig, ax = plt.subplots(figsize=(8, 2.6))
+    im = ax.imshow(grid.to_numpy(), aspect="auto", cmap="viridis", origin="lower")
+    ax.set_yticks(range(len(grid.index)), [f"k+{k}" if k else "k" for k in grid.index])
+    ax.set_xlabel("episode step t")
+    ax.set_title(title)
+    fig.colorbar(im, ax=ax, label="attention weight")
+    fig.tight_layout()
+    return fig
