@@ -41,6 +41,13 @@ parts:
       - file: book/authors_code
         sections:
           - file: book/executed/authors_parity
+      - file: book/short_budget
+        sections:
+          - file: book/executed/short_budget
+      - file: book/beyond_the_paper
+        sections:
+          - file: book/executed/message_ablation
+          - file: book/executed/imagination
       - file: book/reproduction
         sections:
           - file: book/executed/reproduction

@@ -118,17 +118,10 @@ def ensure_runs(requests: Iterable[RunRequest], root: str | Path, *, seeds: Sequ
 
 
 def _t975(dof: int) -> float:
-    """97.5% quantile of Student's t with ``dof`` degrees of freedom (table, then normal)."""
-    table = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228,
-             11: 2.201, 12: 2.179, 13: 2.160, 14: 2.145, 15: 2.131, 16: 2.120, 17: 2.110, 18: 2.101, 19: 2.093,
-             20: 2.086, 25: 2.060, 30: 2.042, 40: 2.021, 60: 2.000, 120: 1.980}
-    if dof in table:
-        return table[dof]
-    keys = sorted(table)
-    for lo, hi in zip(keys[:-1], keys[1:]):
-        if lo < dof < hi:
-            return table[lo] + (table[hi] - table[lo]) * (dof - lo) / (hi - lo)
-    return 1.960
+    """97.5% quantile of Student's t with ``dof`` degrees of freedom (``scipy.stats.t``)."""
+    from scipy import stats
+
+    return float(stats.t.ppf(0.975, dof))
 
 
 def mean_ci95(values: Sequence[float]) -> tuple[float, float, float]:

@@ -41,7 +41,10 @@ class TFAdam(torch.optim.Optimizer):
                     st["exp_avg_sq"] = torch.zeros_like(p)
             steps = [self.state[p]["step"] for p in params]
             torch._foreach_add_(steps, 1.0)
-            t = float(steps[0])  # every parameter of a group steps together
+            # every parameter of a group steps together; the count is mirrored on the host so that a
+            # step reads nothing back (read once from the state after a load)
+            t = group["t"] + 1.0 if "t" in group else float(steps[0])
+            group["t"] = t
             grads = [p.grad for p in params]
             ms = [self.state[p]["exp_avg"] for p in params]
             vs = [self.state[p]["exp_avg_sq"] for p in params]

@@ -13,7 +13,6 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from .experiments import _t975
 
 BASELINES = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC")
 
@@ -27,15 +26,18 @@ def final_per_seed(df: pd.DataFrame, env: str, label: str, last: int = 3) -> np.
 
 
 def difference_ci(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
-    """Mean of ``a`` minus mean of ``b`` and its 95% Welch interval."""
+    """Mean of ``a`` minus mean of ``b`` and its 95% Welch interval (``scipy.stats.ttest_ind``,
+    unequal variances, fractional degrees of freedom)."""
+    from scipy import stats
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     d = float(a.mean() - b.mean())
     if len(a) < 2 or len(b) < 2:
         return d, math.nan, math.nan
-    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
-    se = math.sqrt(va + vb)
-    dof = (va + vb) ** 2 / max(va**2 / (len(a) - 1) + vb**2 / (len(b) - 1), 1e-300)
-    half = _t975(max(1, int(round(dof)))) * se
-    return d, d - half, d + half
+    if a.var() == 0 and b.var() == 0:  # no spread at all: the interval is the point
+        return d, d, d
+    ci = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    return d, float(ci.low), float(ci.high)
 
 
 def _fmt(x: np.ndarray) -> str:
@@ -188,3 +190,29 @@ def _slower(df: pd.DataFrame, env: str, slow: str, fast: Sequence[str]) -> dict:
         parts.append({"ours": f"{f} minus {slow} over the first half: {d:.2f} [{lo:.2f}, {hi:.2f}]",
                       "verdict": "reproduced" if lo > 0 else "not reproduced", "missing": []})
     return combine(parts)
+
+
+def beyond_paper_table(ablation: pd.DataFrame, reading: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The report's rows beyond the paper (:mod:`is_core.analysis`), one per setting:
+
+    * "IS's receivers use the messages": *holds* when zeroing the messages costs return with the
+      95% interval of the drop above zero (:func:`is_core.analysis.ablation_summary`), else *not shown*;
+    * "the farthest imagined step is the most attended and predicts better than standing still"
+      (the paper's reading of Table 1), from :func:`is_core.analysis.reading_check`.
+
+    Each stored IS run is judged on its own (its label names recipe and budget)."""
+    rows = []
+    zeroed = ablation[(ablation["variant"] == "zeroed") & ablation["label"].str.startswith("IS")] if len(ablation) else ablation
+    for env, g in (zeroed.groupby("env", sort=False) if len(zeroed) else []):
+        parts = [f"{r.label}: drop {r.drop:.2f} [{r.low:.2f}, {r.high:.2f}] from {r.intact:.2f}, {r.n_seeds} seeds" for r in g.itertuples()]
+        holds = [bool(r.low > 0) for r in g.itertuples()]
+        verdict = "holds" if all(holds) else "not shown" if not any(holds) else "holds for some runs"
+        rows.append({"claim": f"IS's receivers use the messages on {env} (zeroing them costs return)", "ours": "<br>".join(parts),
+                     "verdict": verdict})
+    if reading is not None and len(reading):
+        parts = [f"{r.run}: most attended k+{r.most_attended_k}, best predicted k+{r.best_predicted_k}, farthest step's "
+                 f"error ratio {r.farthest_observation_ratio:.2f}" for r in reading.itertuples()]
+        verdict = "holds" if reading["reading_holds"].all() else "not shown" if not reading["reading_holds"].any() else "holds for some runs"
+        rows.append({"claim": "The farthest imagined step is the most attended and predicts where the agent goes "
+                              "(better than standing still)", "ours": "<br>".join(parts), "verdict": verdict})
+    return pd.DataFrame(rows, columns=["claim", "ours", "verdict"])

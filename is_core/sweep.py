@@ -351,9 +351,30 @@ def _run_ray(todo: Sequence[Job], workers: int | None, address: str | None, fini
         import ray
     except ImportError:
         raise ValueError("the ray backend needs Ray: pip install 'ray>=2,<3' (requirements.txt pins it)") from None
-    if not ray.is_initialized():
+    if not todo:
+        return
+    started = not ray.is_initialized()
+    if started:
+        if address is None:
+            # Ray starts its workers at nice 15 (its `worker_niceness`); beside any other work on the
+            # machine they then get almost no CPU and a job seems to hang. Our tasks are the work.
+            os.environ.setdefault("RAY_worker_niceness", "0")
+        # a local instance's workers import is_core from this checkout; on a cluster it must be
+        # installed on every node (or shipped with a runtime_env of the user's own ray.init)
+        env = None if address else {"env_vars": {"PYTHONPATH": os.pathsep.join(
+            p for p in (str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")) if p)}}
         ray.init(address=address, num_cpus=None if address else (workers or os.cpu_count()), include_dashboard=False,
-                 log_to_driver=False)
+                 log_to_driver=False, runtime_env=env)
+    try:
+        _run_ray_tasks(ray, todo, finished)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _run_ray_tasks(ray, todo: Sequence[Job], finished) -> None:
+    """One Ray task per job (one CPU each); a task whose worker dies is retried by Ray (up to 3
+    times) and resumes from the run's last checkpoint, since :func:`run_job` resumes partial runs."""
     task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)(run_job)
     refs = {task.remote(j.config.to_dict(), str(j.run_dir)): j for j in todo}
     pending = list(refs)

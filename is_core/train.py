@@ -49,6 +49,8 @@ class SeedEnvs:
         self.same_seed, self.seeds, self.seed_offset = same_seed, list(seeds), seed_offset
         e = self.envs[0]
         self.n_agents, self.obs_dim, self.action_dim, self.episode_length = e.n_agents, e.obs_dim, e.action_dim, e.episode_length
+        self.fixed_length = e.fixed_length
+        self.check_finite = True  # the trainer turns it off: its actions are tanh outputs, and the check reads the device
 
     def reset(self) -> torch.Tensor:
         if self.same_seed is not None:
@@ -56,7 +58,7 @@ class SeedEnvs:
         return torch.stack([e.reset(seed=s + self.seed_offset) for e, s in zip(self.envs, self.seeds)])
 
     def step(self, actions: torch.Tensor):
-        outs = [e.step(a) for e, a in zip(self.envs, actions)]
+        outs = [e.step(a, check_finite=self.check_finite) for e, a in zip(self.envs, actions)]
         obs = torch.stack([o[0] for o in outs])
         reward = torch.stack([o[1] for o in outs])
         term = torch.stack([o[2] for o in outs])
@@ -146,6 +148,7 @@ class Trainer:
         self.run_dir = Path(run_dir) if run_dir is not None else None
         seeds = list(cfg.seeds)
         self.envs = SeedEnvs(cfg.env, seeds, cfg.num_envs, self.device)
+        self.envs.check_finite = False
         e = self.envs
         self.ctx = SchemeContext(seeds=tuple(seeds), n_agents=e.n_agents, obs_dim=e.obs_dim, action_dim=e.action_dim, config=cfg)
         self.learner = MADDPG(self.ctx).to(self.device)
@@ -187,6 +190,7 @@ class Trainer:
         self.msg_pp = obs.new_zeros(s, n, b, d)         # m^{t-2}
         self.first = obs.new_ones(s, 1, b, 1)           # t == 0
         self.episode_t = 0                              # t of the current episodes (all envs step in lockstep)
+        self.episode_ended = False
         self.episode_return = obs.new_zeros(s, b)
         self.pending_updates = 0.0
 
@@ -265,7 +269,10 @@ class Trainer:
         self.obs = _to_members(next_obs)
         self.first = torch.zeros_like(self.first)
         self.episode_t += 1
-        if bool(done.any()):
+        # fixed-length episodes in lockstep end on the step counter: no read of ``done`` from the device
+        self.episode_ended = (self.episode_t >= self.envs.episode_length if self.envs.fixed_length
+                              else bool(done.any()))
+        if self.episode_ended:
             d = done.view(s, 1, e, 1).to(self.obs.dtype)
             keep = 1.0 - d
             self.received, self.act_prev, self.obs_prev = self.received * keep, self.act_prev * keep, self.obs_prev * keep
@@ -314,8 +321,8 @@ class Trainer:
         t0, steps0 = time.perf_counter(), self.step
         while self.step < cfg.total_steps:
             before = self.step
-            done = self.collect()
-            if bool(done.any()):
+            self.collect()
+            if self.episode_ended:
                 self.train_updates()
             if bar is not None:
                 bar.update(self.step - before)

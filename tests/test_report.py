@@ -32,7 +32,11 @@ def test_difference_ci_is_welch():
     se = np.sqrt(a.var(ddof=1) / 3 + b.var(ddof=1) / 4)
     dof = se**4 / ((a.var(ddof=1) / 3) ** 2 / 2 + (b.var(ddof=1) / 4) ** 2 / 3)
     assert d == pytest.approx(1.25)
-    assert round(dof) == 3 and (hi - d) == pytest.approx(3.182 * se)  # Welch dof 3.23 -> t_{0.975, 3}
+    assert dof == pytest.approx(3.23, abs=0.01)  # Welch's fractional dof, used as it is (not rounded)
+    from scipy import stats
+
+    assert (hi - d) == pytest.approx(stats.t.ppf(0.975, dof) * se)
+    assert 2.776 * se < hi - d < 3.182 * se  # between t_{0.975, 4} and t_{0.975, 3}
     assert (lo + hi) / 2 == pytest.approx(d)
 
 
@@ -105,3 +109,22 @@ def test_table1_claims_need_clearly_larger_weights():
     uniform = pd.Series([0.2004, 0.2003, 0.1998, 0.1997, 0.1998], index=cols)
     out = largest_weights(uniform, ("k", "k+1"))
     assert out["verdict"] == "not reproduced" and "uniform" in out["ours"]
+
+
+def test_beyond_paper_rows_judge_each_is_run_by_its_interval():
+    from is_core.report import beyond_paper_table
+
+    ablation = pd.DataFrame([
+        {"env": "PP-N2-v0", "label": "IS (authors, 100k)", "variant": "zeroed", "intact": 10.0, "drop": 5.8, "low": 0.4, "high": 11.1, "n_seeds": 3},
+        {"env": "PP-N2-v0", "label": "IS (paper, 100k)", "variant": "zeroed", "intact": 5.8, "drop": 0.4, "low": -1.6, "high": 2.4, "n_seeds": 3},
+        {"env": "PP-N2-v0", "label": "IS (paper, 100k)", "variant": "shuffled", "intact": 5.8, "drop": 9.0, "low": 8.0, "high": 10.0, "n_seeds": 3},
+        {"env": "PP-N3-v0", "label": "IS (paper, 30k)", "variant": "zeroed", "intact": 2.0, "drop": 1.0, "low": 0.5, "high": 1.5, "n_seeds": 3},
+        {"env": "PP-N3-v0", "label": "DIAL (paper, 30k)", "variant": "zeroed", "intact": 2.0, "drop": -1.0, "low": -1.5, "high": -0.5, "n_seeds": 3},
+    ])
+    reading = pd.DataFrame([{"run": "r", "most_attended_k": 4, "best_predicted_k": 1, "farthest_k": 4, "farthest_attention": 0.21,
+                             "farthest_observation_ratio": 1.1, "reading_holds": False}])
+    t = beyond_paper_table(ablation, reading)
+    assert t["verdict"].tolist() == ["holds for some runs", "holds", "not shown"]
+    assert "drop 5.80 [0.40, 11.10]" in t.loc[0, "ours"] and "shuffled" not in t.loc[0, "ours"]
+    assert "DIAL" not in t.loc[1, "ours"]
+    assert beyond_paper_table(pd.DataFrame()).empty

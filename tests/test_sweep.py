@@ -146,3 +146,31 @@ def test_cli_list_and_dry_run(tmp_path, capsys):
     out = capsys.readouterr().out
     assert out.count("missing") == 3 and "estimated CPU time" in out
     assert not any(tmp_path.iterdir())  # a dry run trains nothing
+
+
+def test_ray_backend_runs_a_real_sweep_on_a_local_instance(tmp_path):
+    """Two jobs on a local Ray instance (``ray.init(num_cpus=2)``), one partial (resumed) and one
+    missing, plus one with a damaged checkpoint: the two train to the metrics of uninterrupted local
+    runs, the damaged one is reported as failed with its file, and Ray is shut down afterwards."""
+    import ray
+
+    ref = _job(tmp_path, "ref")
+    Trainer(ref.config, ref.run_dir).run()
+    part = _job(tmp_path, "part")
+    Trainer(part.config.replace(total_steps=500), part.run_dir).run()
+    fresh = _job(tmp_path, "fresh", scheme="is")
+    fresh_ref = _job(tmp_path, "fresh_ref", scheme="is")
+    Trainer(fresh_ref.config, fresh_ref.run_dir).run()
+    bad = _job(tmp_path, "bad")
+    Trainer(bad.config.replace(total_steps=500), bad.run_dir).run()
+    ck = bad.run_dir / "checkpoint.pt"
+    ck.write_bytes(ck.read_bytes()[:1000])
+    lines = []
+    rows = sweep.run_sweep([part, fresh, bad], backend="ray", workers=2, progress=False, echo=lines.append)
+    by = {r["run"]: r for r in rows}
+    assert by["part"]["result"] == "done" and by["fresh"]["result"] == "done"
+    assert by["bad"]["result"] == "failed" and "checkpoint.pt" in by["bad"]["detail"]
+    assert len(lines) == 3 and not ray.is_initialized()
+    pd.testing.assert_frame_equal(load_metrics(ref.run_dir)[COMPARED], load_metrics(part.run_dir)[COMPARED])
+    pd.testing.assert_frame_equal(load_metrics(fresh_ref.run_dir)[COMPARED], load_metrics(fresh.run_dir)[COMPARED])
+    assert not any(p.suffix == ".lock" for p in tmp_path.iterdir())

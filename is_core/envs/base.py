@@ -57,6 +57,10 @@ class BatchedEnv:
     obs_dim: int
     action_dim: int
     episode_length: int
+    #: episodes end only by truncation at ``episode_length`` (``terminated`` is always False), so
+    #: environments reset together stay in lockstep and the trainer knows an episode's end from its
+    #: step counter; a task with terminal states sets this to False
+    fixed_length: ClassVar[bool] = True
 
     def _init_common(self, num_envs: int, device: str | torch.device, dtype: torch.dtype, seed: int | None) -> None:
         self.num_envs = _check_positive_int("num_envs", num_envs)
@@ -67,6 +71,9 @@ class BatchedEnv:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(0 if seed is None else int(seed))
         self.t = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        # the common t of every environment while they step in lockstep (fixed-length tasks after a
+        # full reset), known on the host; None when it must be read from ``self.t``
+        self._lockstep_t: int | None = 0 if self.fixed_length else None
 
     @classmethod
     def setting_names(cls) -> list[str]:
@@ -87,23 +94,34 @@ class BatchedEnv:
         every = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self._reset_envs(every)
         self.t.zero_()
+        self._lockstep_t = 0 if self.fixed_length else None
         return self._observe()
 
-    def step(self, actions: torch.Tensor):
+    def step(self, actions: torch.Tensor, *, check_finite: bool = True):
         """Advance every environment by one step.
 
         ``actions[B, N, A]`` in ``[-1, 1]`` (clipped). Returns ``obs[B, N, O]``,
         ``reward[B, N]``, ``terminated[B]``, ``truncated[B]`` and ``info`` with
         ``final_obs[B, N, O]`` and ``t[B]`` (see the module docstring).
+        ``check_finite=False`` skips the NaN check of the actions (a read from the device: the
+        trainer's actions are tanh outputs); while the environments are in lockstep the episode end
+        is known from a host-side counter, so a step then reads nothing back from the device.
         """
-        actions = self.check_actions(actions)
+        actions = self.check_actions(actions, check_finite=check_finite)
         reward, terminated, extra = self._step(actions)
         self.t += 1
         truncated = (self.t >= self.episode_length) & ~terminated
         obs = self._observe()
         done = terminated | truncated
         final_obs = obs
-        if bool(done.any()):
+        if self._lockstep_t is not None:
+            self._lockstep_t += 1
+            ended = self._lockstep_t >= self.episode_length
+            if ended:
+                self._lockstep_t = 0
+        else:
+            ended = bool(done.any())
+        if ended:
             final_obs = obs.clone()
             self._reset_envs(done)
             self.t[done] = 0
@@ -111,8 +129,8 @@ class BatchedEnv:
         info = {"final_obs": final_obs, "t": self.t.clone(), **extra}
         return obs, reward, terminated, truncated, info
 
-    def check_actions(self, actions: torch.Tensor) -> torch.Tensor:
-        """Validate ``actions`` and clip finite values to ``[-1, 1]``."""
+    def check_actions(self, actions: torch.Tensor, check_finite: bool = True) -> torch.Tensor:
+        """Validate ``actions`` and clip finite values to ``[-1, 1]`` (``check_finite``: refuse NaN/inf)."""
         shape = (self.num_envs, self.n_agents, self.action_dim)
         if not isinstance(actions, torch.Tensor):
             raise ValueError(f"actions must be a torch.Tensor of shape {shape}, got {type(actions).__name__}")
@@ -122,7 +140,7 @@ class BatchedEnv:
             raise ValueError(f"actions must be a floating-point tensor (float32 or float64), got {actions.dtype}")
         if actions.device != self.device:
             raise ValueError(f"actions are on {actions.device} but the environment is on {self.device}; move them with .to({str(self.device)!r})")
-        if not bool(torch.isfinite(actions).all()):
+        if check_finite and not bool(torch.isfinite(actions).all()):
             raise ValueError("actions contain NaN or infinite values; allowed: finite values, clipped to [-1, 1]")
         return actions.to(self.dtype).clamp(-1.0, 1.0).contiguous()
 
@@ -142,6 +160,8 @@ class BatchedEnv:
             self.generator.set_state(state.pop("generator"))
         if "t" in state:
             self.t.copy_(state.pop("t").to(self.device))
+            same = bool((self.t == self.t[0]).all())  # once per restore, not per step
+            self._lockstep_t = int(self.t[0]) if self.fixed_length and same else None
         self._load_state_tensors({k: v.to(self.device) for k, v in state.items()})
 
     def observe(self) -> torch.Tensor:
