@@ -82,7 +82,7 @@ SHORT_CANDIDATES: dict[str, tuple] = {
 }
 
 #: the candidates that the second stage runs with IS (the paper preset and the screen's best)
-SHORT_IS_CANDIDATES: tuple = ("paper",)
+SHORT_IS_CANDIDATES: tuple = ("paper", "action-reg")
 
 
 def _experiments() -> dict[str, Experiment]:

@@ -342,8 +342,8 @@ class Trainer:
             bar.close()
         if self.run_dir is not None:
             save_checkpoint(self.run_dir, self.state_dict())
-            # the trained networks alone (small, kept with stored runs; the checkpoint holds the replay too)
-            atomic_write_bytes(self.run_dir / "weights.pt", lambda f: torch.save(self.learner.state_dict(), f))
+            # what evaluation and the analyses need (small, kept with stored runs; the checkpoint holds the rest)
+            atomic_write_bytes(self.run_dir / "weights.pt", lambda f: torch.save(evaluation_state(self.learner), f))
         return self.metrics
 
     def _evaluate_and_log(self, env_steps_per_s: float) -> float:
@@ -395,8 +395,32 @@ def reference_returns(env_id: str, episodes: int = 10, eval_seed: int = 1_000_00
     return out
 
 
+#: the part of a learner's state that ``weights.pt`` keeps: the decentralised agents (actors, message
+#: networks, the ITGM's predictors, ATOC's initiator); critics, targets and optimisers stay in the checkpoint
+EVALUATION_PREFIX = "agents."
+
+
+def evaluation_state(learner: MADDPG) -> dict[str, torch.Tensor]:
+    """The entries of ``learner.state_dict()`` that evaluation and the analysis notebooks read."""
+    return {k: v for k, v in learner.state_dict().items() if k.startswith(EVALUATION_PREFIX)}
+
+
+def slim_weights(run_dir: str | Path) -> bool:
+    """Rewrite a run's ``weights.pt`` to :func:`evaluation_state` (runs stored before the weight
+    diet kept the whole learner); returns whether the file changed."""
+    path = Path(run_dir) / "weights.pt"
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if all(k.startswith(EVALUATION_PREFIX) for k in state):
+        return False
+    slim = {k: v for k, v in state.items() if k.startswith(EVALUATION_PREFIX)}
+    atomic_write_bytes(path, lambda f: torch.save(slim, f))
+    return True
+
+
 def load_learner(run_dir: str | Path, device="cpu") -> tuple[MADDPG, TrainConfig]:
-    """The trained learner of a run folder (``weights.pt``, else the last ``checkpoint.pt``) and its config."""
+    """The trained learner of a run folder (``weights.pt``, else the last ``checkpoint.pt``) and its
+    config. From ``weights.pt`` only the agents are trained weights (:data:`EVALUATION_PREFIX`): the
+    critics and targets are those of a fresh learner, enough for evaluation, not for training."""
     run_dir = Path(run_dir)
     cfg = load_config(run_dir).resolve()
     env = envs.make(cfg.env, 1)
@@ -404,6 +428,9 @@ def load_learner(run_dir: str | Path, device="cpu") -> tuple[MADDPG, TrainConfig
     learner = MADDPG(ctx).to(device)
     if (run_dir / "weights.pt").exists():
         state = torch.load(run_dir / "weights.pt", map_location=device, weights_only=True)
+        if all(k.startswith(EVALUATION_PREFIX) for k in state):
+            learner.agents.load_state_dict({k[len(EVALUATION_PREFIX):]: v for k, v in state.items()})
+            return learner, cfg
     else:
         state = load_checkpoint(run_dir, map_location=device)["learner"]
     learner.load_state_dict(state)
