@@ -165,6 +165,38 @@ def job_state(job: Job) -> str:
     return "missing"
 
 
+def continue_from_shorter(job: Job) -> Path | None:
+    """Seed a missing job's run folder from the longest finished run beside it that differs only in
+    ``total_steps`` (fewer) and still has its final ``checkpoint.pt`` (checkpoints are not stored in
+    git, so this helps on the machine that trained it): its checkpoint, metrics and config (with the
+    new ``total_steps``) are copied, and the job then resumes from there. Nothing in training depends
+    on ``total_steps``, so the result is the run a fresh start would give (tests/test_sweep.py).
+    Returns the folder it continued, or ``None``."""
+    from .runs import atomic_write_bytes, load_config
+
+    parent, want = job.run_dir.parent, {k: v for k, v in job.config.to_dict().items() if k != "total_steps"}
+    best = None
+    for cand in sorted(parent.iterdir()) if parent.exists() else []:
+        if cand == job.run_dir or not (cand / "checkpoint.pt").exists() or not (cand / "config.json").exists():
+            continue
+        cfg = load_config(cand)
+        if cfg.total_steps >= job.config.total_steps or {k: v for k, v in cfg.to_dict().items() if k != "total_steps"} != want:
+            continue
+        if job_state(Job("", cfg, cand)) == "done" and (best is None or cfg.total_steps > best[0]):
+            best = (cfg.total_steps, cand)
+    if best is None:
+        return None
+    src = best[1]
+    job.run_dir.mkdir(parents=True, exist_ok=True)
+    for name in ("metrics.csv", "checkpoint.pt"):
+        shutil.copy2(src / name, job.run_dir / name)
+    record = json.loads((src / "config.json").read_text())
+    record["config"]["total_steps"] = job.config.total_steps
+    record["continued_from"] = src.name
+    atomic_write_bytes(job.run_dir / "config.json", lambda f: f.write(json.dumps(record, indent=2).encode()))
+    return src
+
+
 # ----------------------------------------------------------------------------- estimates
 def measured_rate(job: Job, results: str | Path) -> float | None:
     """Environment steps per second over all seeds (``env_steps_per_s``) of the stored runs of the
@@ -289,6 +321,8 @@ def run_job(config: dict, run_dir: str) -> dict[str, Any]:
             return {"run": job.name, "result": "skipped", "steps": cfg.total_steps, "seconds": 0.0}
         if state == "missing" and job.run_dir.exists():
             shutil.rmtree(job.run_dir)  # killed before its first checkpoint: nothing to resume
+        if state == "missing" and continue_from_shorter(job) is not None:
+            state = "partial"
         trainer = train(cfg, job.run_dir, resume=state == "partial")
     return {"run": job.name, "result": "done", "steps": trainer.step, "seconds": time.perf_counter() - t0}
 

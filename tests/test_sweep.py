@@ -174,3 +174,19 @@ def test_ray_backend_runs_a_real_sweep_on_a_local_instance(tmp_path):
     pd.testing.assert_frame_equal(load_metrics(ref.run_dir)[COMPARED], load_metrics(part.run_dir)[COMPARED])
     pd.testing.assert_frame_equal(load_metrics(fresh_ref.run_dir)[COMPARED], load_metrics(fresh.run_dir)[COMPARED])
     assert not any(p.suffix == ".lock" for p in tmp_path.iterdir())
+
+
+def test_a_longer_job_continues_a_finished_shorter_run_to_the_metrics_of_a_fresh_start(tmp_path):
+    short = _job(tmp_path / "root", "short").config.replace(total_steps=500)
+    short_job = sweep.Job("test", short, tmp_path / "root" / "short")
+    Trainer(short, short_job.run_dir).run()
+    long = _job(tmp_path / "root", "long")  # the same config with 1,000 steps, beside it
+    rows = sweep.run_sweep([long], workers=1, progress=False, echo=lambda *_: None)
+    assert rows[0]["result"] == "done"
+    assert json.loads((long.run_dir / "config.json").read_text())["continued_from"] == "short"
+    fresh = _job(tmp_path / "other", "fresh")
+    Trainer(fresh.config, fresh.run_dir).run()
+    pd.testing.assert_frame_equal(load_metrics(fresh.run_dir)[COMPARED], load_metrics(long.run_dir)[COMPARED])
+    # a shorter run that differs in anything else is not continued
+    other = _job(tmp_path / "root", "other_sigma", exploration_sigma=0.3)
+    assert sweep.continue_from_shorter(other) is None
