@@ -65,13 +65,15 @@ PROFILES: dict[str, Profile] = {
     "ci": Profile("smoke", 1_000, (0,), force=True),
     "book_r1": Profile("book_r1", 30_000, (0, 1, 2)),
     "book": Profile("book", 100_000, (0, 1, 2, 3, 4)),
+    # the short-budget recipe at the study's budget (book/short_budget.md)
+    "short": Profile("short", 50_000, (0, 1, 2, 3, 4)),
     "full": Profile("paper", 3_010_000, tuple(range(10))),
 }
 
 FIG3_SCHEMES = ("maddpg", "dial", "tarmac", "comm_oa", "atoc", "is")
 #: the candidate recipes of the short-budget study, screened on MADDPG first (name -> overrides).
-#: Not screened, for want of CPU time: two gradient steps per four environment steps
-#: (``update_every=2``, 1.6x the cost of a run), n-step returns, TD3's smoothing and delay.
+#: Not screened, for want of CPU time: ``update_every=2`` alone (1.6x the cost of a run), n-step
+#: returns, TD3's smoothing and delay, layer normalisation, several environments per seed.
 SHORT_CANDIDATES: dict[str, tuple] = {
     "paper": (),
     "action-reg": (("action_reg", 1e-3),),
@@ -79,6 +81,9 @@ SHORT_CANDIDATES: dict[str, tuple] = {
     "sigma-0.3": (("exploration_sigma", 0.3),),
     "actor-lr-1e-4": (("actor_lr", 1e-4),),
     "reg-clip": (("action_reg", 1e-3), ("grad_clip", 0.5)),
+    # added after the first screen results (action-reg the only lever that helped): the penalty
+    # with twice the gradient steps per environment step
+    "reg-updates-x2": (("action_reg", 1e-3), ("update_every", 2)),
 }
 
 #: the candidates that the second stage runs with IS (the paper preset and the screen's best)
@@ -106,6 +111,9 @@ def _experiments() -> dict[str, Experiment]:
                          "the paper preset and the best candidates of the MADDPG screen",
                          tuple(Request("PP-N2-v0", "is", overrides=SHORT_CANDIDATES[c], preset="book", steps=50_000,
                                        seeds=(0, 1, 2, 3, 4)) for c in SHORT_IS_CANDIDATES)))
+    ex.append(Experiment("short-budget-100k", "The short-budget study at twice the budget: MADDPG and IS with the short "
+                         "recipe on PP-N2, 5 seeds, 100,000 steps (continuing the 50,000-step runs where their checkpoints exist)",
+                         tuple(Request("PP-N2-v0", s, preset="short", steps=100_000, seeds=(0, 1, 2, 3, 4)) for s in ("maddpg", "is"))))
     ex.append(Experiment("authors-parity", "IS on PP-N2 beside the authors' curve: the authors and paper presets, 3 seeds, "
                          "100,000 steps",
                          tuple(Request("PP-N2-v0", "is", preset=p, steps=100_000, seeds=(0, 1, 2)) for p in ("authors", "book"))))
@@ -165,24 +173,36 @@ def job_state(job: Job) -> str:
     return "missing"
 
 
+def _readable(run_dir: Path) -> bool:
+    """Whether the run's checkpoint loads (a damaged one is never continued)."""
+    from .runs import CorruptCheckpoint, load_checkpoint
+
+    try:
+        load_checkpoint(run_dir)
+    except CorruptCheckpoint:
+        return False
+    return True
+
+
 def continue_from_shorter(job: Job) -> Path | None:
     """Seed a missing job's run folder from the longest finished run beside it that differs only in
-    ``total_steps`` (fewer) and still has its final ``checkpoint.pt`` (checkpoints are not stored in
+    ``total_steps`` (fewer) and the recorded ``preset`` name, and still has its final ``checkpoint.pt`` (checkpoints are not stored in
     git, so this helps on the machine that trained it): its checkpoint, metrics and config (with the
     new ``total_steps``) are copied, and the job then resumes from there. Nothing in training depends
     on ``total_steps``, so the result is the run a fresh start would give (tests/test_sweep.py).
     Returns the folder it continued, or ``None``."""
     from .runs import atomic_write_bytes, load_config
 
-    parent, want = job.run_dir.parent, {k: v for k, v in job.config.to_dict().items() if k != "total_steps"}
+    same = lambda c: {k: v for k, v in c.to_dict().items() if k not in ("total_steps", "preset")}  # noqa: E731
+    parent, want = job.run_dir.parent, same(job.config)
     best = None
     for cand in sorted(parent.iterdir()) if parent.exists() else []:
         if cand == job.run_dir or not (cand / "checkpoint.pt").exists() or not (cand / "config.json").exists():
             continue
         cfg = load_config(cand)
-        if cfg.total_steps >= job.config.total_steps or {k: v for k, v in cfg.to_dict().items() if k != "total_steps"} != want:
+        if cfg.total_steps >= job.config.total_steps or same(cfg) != want:
             continue
-        if job_state(Job("", cfg, cand)) == "done" and (best is None or cfg.total_steps > best[0]):
+        if job_state(Job("", cfg, cand)) == "done" and (best is None or cfg.total_steps > best[0]) and _readable(cand):
             best = (cfg.total_steps, cand)
     if best is None:
         return None
