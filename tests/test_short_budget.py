@@ -67,3 +67,28 @@ def test_the_authors_curve_is_appended_up_to_the_study_length():
     out = sb.with_authors(df, anchors)
     a = out[out["candidate"] == "authors' code, IS"]
     assert a["step"].tolist() == [25_000, 50_000] and a["eval_return"].tolist() == [3.0, 4.0]
+
+
+def _resolves(name, env, scheme):
+    from is_core.config import preset
+
+    try:
+        preset(name, env=env, scheme=scheme).resolve()
+        return True
+    except ValueError as e:
+        return str(e)
+
+
+def test_short_resolves_wherever_the_paper_preset_does_and_differs_only_by_its_levers():
+    from is_core import envs
+    from is_core.config import PRESETS, SHORT_RECIPE, recipe_fields, recipe_name
+    from is_core.schemes import registered_schemes as scheme_names
+
+    for env in envs.registered_ids():
+        for scheme in scheme_names():
+            assert _resolves("short", env, scheme) == _resolves("paper", env, scheme), (env, scheme)
+    paper, short = recipe_fields(PRESETS["paper"]), recipe_fields(PRESETS["short"])
+    assert {k for k in paper if paper[k] != short[k]} == set(SHORT_RECIPE) == {"action_reg"}
+    assert recipe_name(PRESETS["short"]) == "short" and PRESETS["short"].action_reg == 1e-3
+    # the study's candidate with the same maths is the short recipe (its folder ends in __short)
+    assert sb.candidate_recipes()["short"] == "action-reg"
