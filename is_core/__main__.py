@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=int, default=None, help="parallel jobs (local: default one per core; ray: CPUs of a local Ray instance)")
     sw.add_argument("--address", default=None, help="Ray cluster address for ray.init (default: start a local Ray instance)")
     sw.add_argument("--results", default="book/results", help="results root; with Ray on a cluster it must be a path every node sees (default book/results)")
+    sw.add_argument("--match", action="append", default=[], metavar="TEXT",
+                    help="keep only the jobs whose run folder name contains TEXT (repeatable: all must match)")
     sw.add_argument("--dry-run", action="store_true", help="print the jobs, their state and an estimated CPU time; train nothing")
     return parser
 
@@ -109,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 0
             if not args.names:
                 parser.error("sweep: name one or more experiments (see --list)")
-            job_list = sweep.jobs(args.names, args.profile, args.results)
+            job_list = sweep.select(sweep.jobs(args.names, args.profile, args.results), args.match)
         except ValueError as e:
             parser.error(str(e))
         if args.dry_run:

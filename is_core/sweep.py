@@ -84,6 +84,11 @@ SHORT_CANDIDATES: dict[str, tuple] = {
     # added after the first screen results (action-reg the only lever that helped): the penalty
     # with twice the gradient steps per environment step
     "reg-updates-x2": (("action_reg", 1e-3), ("update_every", 2)),
+    # added after the diagnosis (book/short_budget.md): with update_after=1 the actor is trained
+    # for 10,000 steps on the random warm-up's data and is saturated before it first acts; these
+    # start the gradient steps when the warm-up ends
+    "reg-warmup": (("action_reg", 1e-3), ("update_after", 10_000)),
+    "warmup": (("update_after", 10_000),),
 }
 
 #: the candidates that the second stage runs with IS (the paper preset and the screen's best)
@@ -159,6 +164,16 @@ def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "boo
             run_dir = root / run_name(cfg)
             out.setdefault(run_dir.name, Job(name, cfg, run_dir))
     return list(out.values())
+
+
+def select(job_list: Sequence[Job], match: Sequence[str] = ()) -> list[Job]:
+    """The jobs whose run folder name contains every text of ``match`` (all jobs when it is empty);
+    an empty selection is an error naming the folders there were."""
+    out = [j for j in job_list if all(m in j.run_dir.name for m in match)]
+    if not out:
+        names = ", ".join(j.run_dir.name for j in job_list)
+        raise ValueError(f"no job's run folder contains all of {list(match)}; the jobs are: {names}")
+    return out
 
 
 def job_state(job: Job) -> str:

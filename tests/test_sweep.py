@@ -52,6 +52,17 @@ def test_shared_runs_are_one_job_and_unknown_names_are_refused():
         sweep.jobs(["table1"], "huge")
 
 
+def test_match_keeps_the_jobs_whose_folder_contains_every_text():
+    all_jobs = sweep.jobs(["short-budget"], "book", "runs/x")
+    picked = sweep.select(all_jobs, ["update_after"])
+    assert [dict(j.config.to_dict())["update_after"] for j in picked] == [10_000, 10_000]
+    both = sweep.select(all_jobs, ["update_after", "action_reg"])
+    assert len(both) == 1 and both[0].config.action_reg == 1e-3 and both[0].config.update_after == 10_000
+    assert sweep.select(all_jobs, []) == all_jobs
+    with pytest.raises(ValueError, match="no job's run folder contains"):
+        sweep.select(all_jobs, ["nothing-like-this"])
+
+
 def test_sweep_trains_missing_then_skips_finished(tmp_path):
     jobs = [_job(tmp_path, "a"), _job(tmp_path, "b", scheme="is")]
     rows = sweep.run_sweep(jobs, workers=2, progress=False, echo=lambda *_: None)
@@ -146,6 +157,8 @@ def test_cli_list_and_dry_run(tmp_path, capsys):
     out = capsys.readouterr().out
     assert out.count("missing") == 3 and "estimated CPU time" in out
     assert not any(tmp_path.iterdir())  # a dry run trains nothing
+    assert main(["sweep", "fig6-pp-n3", "--profile", "ci", "--results", str(tmp_path), "--match", "maddpg_p", "--dry-run"]) == 0
+    assert capsys.readouterr().out.count("missing") == 1
 
 
 def test_ray_backend_runs_a_real_sweep_on_a_local_instance(tmp_path):
