@@ -36,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--preset", default="paper", choices=list(PRESETS), help="named settings the fields below override (default paper)")
     tr.add_argument("--steps", dest="steps_alias", default=None, help="alias of --total-steps")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    tr.add_argument("--log", action="append", default=[], choices=["tensorboard"],
+                    help="also log every metrics.csv column per seed to OUT/tensorboard (needs the tensorboard package)")
     _add_config_options(tr)
     ev = sub.add_parser("evaluate", help="evaluate the last checkpoint of a run folder")
     ev.add_argument("run", type=Path, help="run folder")
@@ -53,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--results", default="book/results", help="results root; with Ray on a cluster it must be a path every node sees (default book/results)")
     sw.add_argument("--match", action="append", default=[], metavar="TEXT",
                     help="keep only the jobs whose run folder name contains TEXT (repeatable: all must match)")
+    sw.add_argument("--log", action="append", default=[], choices=["tensorboard"],
+                    help="also log each run's metrics to <run folder>/tensorboard (needs the tensorboard package)")
     sw.add_argument("--dry-run", action="store_true", help="print the jobs, their state and an estimated CPU time; train nothing")
     return parser
 
@@ -82,9 +86,14 @@ def main(argv: list[str] | None = None) -> int:
                     raise ValueError(f"run folder {args.out} already holds a run; use --resume to continue it or choose another --out")
         except ValueError as e:
             parser.error(str(e))
+        from .tblog import check_loggers
         from .train import train
 
-        trainer = train(cfg, args.out, resume=args.resume)
+        try:
+            check_loggers(args.log)
+        except ValueError as e:
+            parser.error(str(e))
+        trainer = train(cfg, args.out, resume=args.resume, log=args.log)
         last = [r for r in trainer.metrics if r["step"] == trainer.step]
         print(json.dumps({"run": str(args.out), "step": trainer.step, "eval_return": {r["seed"]: r["eval_return"] for r in last}}))
         return 0
@@ -117,7 +126,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.dry_run:
             print(sweep.format_plan(sweep.plan(job_list, args.results)))
             return 0
-        rows = sweep.run_sweep(job_list, backend=args.backend, workers=args.workers, address=args.address)
+        from .tblog import check_loggers
+
+        try:
+            check_loggers(args.log)
+        except ValueError as e:
+            parser.error(str(e))
+        rows = sweep.run_sweep(job_list, backend=args.backend, workers=args.workers, address=args.address, log=args.log)
         print(sweep.summary_table(rows))
         return 1 if any(r["result"] == "failed" for r in rows) else 0
     return 2  # pragma: no cover

@@ -339,9 +339,9 @@ class RunLock:
 
 
 # ----------------------------------------------------------------------------- running
-def run_job(config: dict, run_dir: str) -> dict[str, Any]:
-    """Train one job to its end in this process (skip if done, resume if partial); what a worker runs.
-    Returns ``{"run", "result": done|skipped, "steps", "seconds"}``; raises on failure."""
+def run_job(config: dict, run_dir: str, log: Sequence[str] = ()) -> dict[str, Any]:
+    """Train one job to its end in this process (skip if done, resume if partial); what a worker runs
+    (``log``: optional loggers, :data:`is_core.tblog.LOGGERS`). Returns ``{"run", "result": done|skipped, "steps", "seconds"}``; raises on failure."""
     import torch
 
     torch.set_num_threads(1)
@@ -358,7 +358,7 @@ def run_job(config: dict, run_dir: str) -> dict[str, Any]:
             shutil.rmtree(job.run_dir)  # killed before its first checkpoint: nothing to resume
         if state == "missing" and continue_from_shorter(job) is not None:
             state = "partial"
-        trainer = train(cfg, job.run_dir, resume=state == "partial")
+        trainer = train(cfg, job.run_dir, resume=state == "partial", log=log)
     return {"run": job.name, "result": "done", "steps": trainer.step, "seconds": time.perf_counter() - t0}
 
 
@@ -369,7 +369,7 @@ def _failure(job: Job, exc: BaseException) -> dict[str, Any]:
 
 
 def run_sweep(job_list: Sequence[Job], backend: str = "local", workers: int | None = None, address: str | None = None,
-              progress: bool = True, echo=print) -> list[dict[str, Any]]:
+              progress: bool = True, echo=print, log: Sequence[str] = ()) -> list[dict[str, Any]]:
     """Run every job; a failing job is reported and the others go on. Returns one row per job
     (``result``: done, skipped, failed or locked, with ``detail`` for the last two)."""
     todo = [j for j in job_list if job_state(j) != "done"]
@@ -388,9 +388,9 @@ def run_sweep(job_list: Sequence[Job], backend: str = "local", workers: int | No
             bar.update(1)
 
     if backend == "local":
-        _run_local(todo, workers or os.cpu_count() or 1, finished)
+        _run_local(todo, workers or os.cpu_count() or 1, finished, tuple(log))
     elif backend == "ray":
-        _run_ray(todo, workers, address, finished)
+        _run_ray(todo, workers, address, finished, tuple(log))
     else:
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
     if bar is not None:
@@ -399,14 +399,14 @@ def run_sweep(job_list: Sequence[Job], backend: str = "local", workers: int | No
     return sorted(rows, key=lambda r: order.get(r["run"], 0))
 
 
-def _run_local(todo: Sequence[Job], workers: int, finished) -> None:
+def _run_local(todo: Sequence[Job], workers: int, finished, log: tuple = ()) -> None:
     import concurrent.futures as cf
     import multiprocessing as mp
 
     if not todo:
         return
     with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(run_job, j.config.to_dict(), str(j.run_dir)): j for j in todo}
+        futures = {pool.submit(run_job, j.config.to_dict(), str(j.run_dir), log): j for j in todo}
         for fut in cf.as_completed(futures):
             job = futures[fut]
             try:
@@ -415,7 +415,7 @@ def _run_local(todo: Sequence[Job], workers: int, finished) -> None:
                 finished(_failure(job, e))
 
 
-def _run_ray(todo: Sequence[Job], workers: int | None, address: str | None, finished) -> None:
+def _run_ray(todo: Sequence[Job], workers: int | None, address: str | None, finished, log: tuple = ()) -> None:
     try:
         import ray
     except ImportError:
@@ -435,17 +435,17 @@ def _run_ray(todo: Sequence[Job], workers: int | None, address: str | None, fini
         ray.init(address=address, num_cpus=None if address else (workers or os.cpu_count()), include_dashboard=False,
                  log_to_driver=False, runtime_env=env)
     try:
-        _run_ray_tasks(ray, todo, finished)
+        _run_ray_tasks(ray, todo, finished, log)
     finally:
         if started:
             ray.shutdown()
 
 
-def _run_ray_tasks(ray, todo: Sequence[Job], finished) -> None:
+def _run_ray_tasks(ray, todo: Sequence[Job], finished, log: tuple = ()) -> None:
     """One Ray task per job (one CPU each); a task whose worker dies is retried by Ray (up to 3
     times) and resumes from the run's last checkpoint, since :func:`run_job` resumes partial runs."""
     task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)(run_job)
-    refs = {task.remote(j.config.to_dict(), str(j.run_dir)): j for j in todo}
+    refs = {task.remote(j.config.to_dict(), str(j.run_dir), log): j for j in todo}
     pending = list(refs)
     while pending:
         ready, pending = ray.wait(pending, num_returns=1)

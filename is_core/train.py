@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import torch
 
@@ -140,8 +140,12 @@ def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int,
 class Trainer:
     """Trains ``cfg.seeds`` together and writes the run folder ``run_dir``."""
 
-    def __init__(self, cfg: TrainConfig, run_dir: str | Path | None = None, *, resume: bool = False):
+    def __init__(self, cfg: TrainConfig, run_dir: str | Path | None = None, *, resume: bool = False,
+                 log: Sequence[str] = ()):
+        from .tblog import check_loggers
+
         self.cfg = cfg = cfg.resolve()
+        self.log = check_loggers(log)  # optional views of metrics.csv (is_core.tblog), opened by run()
         if cfg.threads is not None:
             torch.set_num_threads(cfg.threads)
         self.device = torch.device(cfg.device)
@@ -318,6 +322,9 @@ class Trainer:
 
             bar = tqdm(total=cfg.total_steps, initial=self.step, unit="step", desc=f"{cfg.scheme} {cfg.env} x{len(cfg.seeds)}")
         last_eval_return = math.nan
+        from .tblog import make_loggers
+
+        loggers = make_loggers(self.log, self.run_dir, start=len(self.metrics))
         t0, steps0 = time.perf_counter(), self.step
         while self.step < cfg.total_steps:
             before = self.step
@@ -333,6 +340,8 @@ class Trainer:
                 last_eval_return = self._evaluate_and_log(rate)
                 if self.run_dir is not None:
                     write_metrics(self.run_dir, self.metrics)
+                    for lg in loggers:
+                        lg.write(self.metrics)
                     if self.step // cfg.checkpoint_every > before // cfg.checkpoint_every or self.step >= cfg.total_steps:
                         save_checkpoint(self.run_dir, self.state_dict())
                 t0, steps0 = time.perf_counter(), self.step
@@ -340,6 +349,8 @@ class Trainer:
                     bar.set_postfix(eval_return=f"{last_eval_return:.2f}", saturation=f"{self.last_saturation:.2f}", steps_per_s=f"{rate:.0f}")
         if bar is not None:
             bar.close()
+        for lg in loggers:
+            lg.close()
         if self.run_dir is not None:
             save_checkpoint(self.run_dir, self.state_dict())
             # what evaluation and the analyses need (small, kept with stored runs; the checkpoint holds the rest)
@@ -370,9 +381,10 @@ class Trainer:
         return float(res["return"].mean())
 
 
-def train(cfg: TrainConfig, run_dir: str | Path | None = None, *, resume: bool = False) -> Trainer:
-    """Build a :class:`Trainer`, run it to ``total_steps`` and return it."""
-    trainer = Trainer(cfg, run_dir, resume=resume)
+def train(cfg: TrainConfig, run_dir: str | Path | None = None, *, resume: bool = False, log: Sequence[str] = ()) -> Trainer:
+    """Build a :class:`Trainer`, run it to ``total_steps`` and return it (``log``: optional loggers,
+    :data:`is_core.tblog.LOGGERS`)."""
+    trainer = Trainer(cfg, run_dir, resume=resume, log=log)
     trainer.run()
     return trainer
 
