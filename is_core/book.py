@@ -57,15 +57,15 @@ PROFILES: ProfileTable = {
     # What the published book shows: more environments in parallel, longer averages.
     "book": {
         "environments": {"num_envs": 256, "episodes": 2},
-        # the runs stored in book/results (paper settings, "book" preset: evaluation every 2,500 steps)
-        "fig3": {"envs": ["PP-N2-v0", "PP-N3-v0", "CN-N3-v0"], "schemes": ["maddpg", "dial", "tarmac", "comm_oa", "atoc", "is"],
-                 "seeds": [0, 1, 2], "steps": 30000, "preset_name": "book_r1", "results": "book/results", "train_missing": False},
-        "fig5": {"env": "PP-N3-v0", "seeds": [0, 1, 2], "steps": 30000, "preset_name": "book_r1", "results": "book/results",
+        # the runs stored in book/results: the figure notebooks read their grids from is_core.sweep.EXPERIMENTS,
+        # under the sweep profile of the stored runs (book_r1: round 1's 30,000 steps, 3 seeds)
+        "fig3": {"experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-cn-n3"], "schemes": [], "profile": "book_r1",
+                 "results": "book/results", "train_missing": False},
+        "fig5": {"experiments": ["table1"], "env": "PP-N3-v0", "profile": "book_r1", "results": "book/results",
                  "train_missing": False},
-        "table1": {"envs": ["PP-N3-v0", "PP-N3-PO-v0"], "seeds": [0, 1, 2], "steps": 30000, "preset_name": "book_r1",
-                   "results": "book/results", "train_missing": False},
-        "fig6": {"envs": ["PP-N2-v0", "PP-N3-v0"], "schemes": ["maddpg", "maddpg_p", "is"], "seeds": [0, 1, 2], "steps": 30000,
-                 "preset_name": "book_r1", "results": "book/results", "train_missing": False},
+        "table1": {"experiments": ["table1"], "profile": "book_r1", "results": "book/results", "train_missing": False},
+        "fig6": {"experiments": ["fig6-pp-n2", "fig6-pp-n3"], "schemes": [], "profile": "book_r1", "results": "book/results",
+                 "train_missing": False},
         "reproduction": {"results": "book/results", "recipe": "paper_r1"},
     },
     # Everything at the paper's scale (hours for the training notebooks).

@@ -101,8 +101,10 @@ def _experiments() -> dict[str, Experiment]:
                       ("TJ-N3-v0", "tj-n3"), ("TJ-N4-v0", "tj-n4")):
         ex.append(Experiment(f"fig3-{name}", f"Fig. 3: the six schemes on {env}", tuple(Request(env, s) for s in FIG3_SCHEMES)))
     for env, name in (("PP-N4-v0", "pp-n4"), ("TJ-N3-v0", "tj-n3")):
-        ex.append(Experiment(f"fig4-{name}", f"Fig. 4: IS with H = 3, 5, 7 and without attention on {env}",
-                             tuple(Request(env, "is", h) for h in (3, 5, 7)) + (Request(env, "is", 5, False),)))
+        ex.append(Experiment(f"fig4-{name}", f"Fig. 4: IS with H = 3, 5, 7 and without attention on {env} "
+                             "(MADDPG, Fig. 3's run, drawn beside them as the reference)",
+                             (Request(env, "maddpg"),) + tuple(Request(env, "is", h) for h in (3, 5, 7))
+                             + (Request(env, "is", 5, False),)))
     for env, name in (("PP-N2-v0", "pp-n2"), ("PP-N3-v0", "pp-n3")):
         ex.append(Experiment(f"fig6-{name}", f"Fig. 6: MADDPG, MADDPG-p and IS on {env}",
                              tuple(Request(env, s) for s in ("maddpg", "maddpg_p", "is"))))
@@ -164,6 +166,31 @@ def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "boo
             run_dir = root / run_name(cfg)
             out.setdefault(run_dir.name, Job(name, cfg, run_dir))
     return list(out.values())
+
+
+def figure_runs(names: Sequence[str], profile: str = "book", envs: Sequence[str] = (),
+                schemes: Sequence[str] = ()) -> tuple[list, list, int, TrainConfig]:
+    """What a figure notebook loads (or trains) for the named experiments under ``profile``: the
+    :class:`~is_core.experiments.RunRequest` s in the experiments' order without repeats, the seeds,
+    the steps and the base config. ``envs``/``schemes`` narrow the selection (empty: all); a study
+    experiment (requests with their own recipe or budget) is refused, its notebook reads it."""
+    unknown = [n for n in names if n not in EXPERIMENTS]
+    if unknown:
+        raise ValueError(f"unknown experiment(s) {unknown}; allowed: {', '.join(EXPERIMENTS)}")
+    if profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
+    prof = PROFILES[profile]
+    out: list = []
+    for name in names:
+        for r in EXPERIMENTS[name].requests:
+            if r.overrides or r.preset or r.steps or r.seeds:
+                raise ValueError(f"experiment {name!r} is a study with its own recipe or budget, not a figure's grid")
+            rr = RunRequest(r.env, r.scheme, r.horizon, r.attention)
+            if (not envs or r.env in envs) and (not schemes or r.scheme in schemes) and rr not in out:
+                out.append(rr)
+    if not out:
+        raise ValueError(f"no run of {list(names)} is on envs {list(envs)} with schemes {list(schemes)}")
+    return out, list(prof.seeds), prof.steps, preset(prof.preset)
 
 
 def select(job_list: Sequence[Job], match: Sequence[str] = ()) -> list[Job]:

@@ -39,7 +39,8 @@ def test_every_named_experiment_of_the_issue_exists_and_lists_its_grid():
     assert [r["state"] for r in rows] == ["done"] * 6
     assert all(r["cpu_hours"] == 0 for r in rows)
     fig4 = sweep.jobs(["fig4-pp-n4"], "ci", "runs/x")
-    assert [(j.config.horizon, j.config.attention) for j in fig4] == [(3, True), (5, True), (7, True), (5, False)]
+    assert [(j.config.scheme, j.config.horizon, j.config.attention) for j in fig4] == [
+        ("maddpg", 5, True), ("is", 3, True), ("is", 5, True), ("is", 7, True), ("is", 5, False)]
     assert all(j.config.total_steps == 1_000 and j.config.preset == "smoke" for j in fig4)  # ci forces its budget
 
 
@@ -50,6 +51,27 @@ def test_shared_runs_are_one_job_and_unknown_names_are_refused():
         sweep.jobs(["fig9"], "book")
     with pytest.raises(ValueError, match="unknown profile"):
         sweep.jobs(["table1"], "huge")
+
+
+def test_figure_notebooks_read_their_runs_from_the_experiments():
+    from is_core.experiments import RunRequest
+
+    reqs, seeds, steps, base = sweep.figure_runs(["fig3-pp-n2", "fig6-pp-n2"], "book_r1")
+    # the experiments' order, the run both need (MADDPG, IS) once
+    assert reqs == [RunRequest("PP-N2-v0", s) for s in sweep.FIG3_SCHEMES] + [RunRequest("PP-N2-v0", "maddpg_p")]
+    assert (seeds, steps, base.preset) == ([0, 1, 2], 30_000, "book_r1")
+    # the notebook loads exactly the folders the sweep makes
+    folders = {j.run_dir.name for j in sweep.jobs(["fig3-pp-n2", "fig6-pp-n2"], "book_r1", "book/results")}
+    from is_core.experiments import run_name
+    assert {run_name(r.config(base, seeds, steps).resolve()) for r in reqs} == folders
+    reqs, *_ = sweep.figure_runs(["table1"], "ci", envs=["PP-N3-PO-v0"], schemes=["is"])
+    assert reqs == [RunRequest("PP-N3-PO-v0", "is")]
+    with pytest.raises(ValueError, match="study"):
+        sweep.figure_runs(["short-budget"], "book")
+    with pytest.raises(ValueError, match="no run of"):
+        sweep.figure_runs(["table1"], "book", schemes=["dial"])
+    with pytest.raises(ValueError, match="unknown experiment"):
+        sweep.figure_runs(["fig7"], "book")
 
 
 def test_match_keeps_the_jobs_whose_folder_contains_every_text():
