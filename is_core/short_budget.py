@@ -60,20 +60,25 @@ def final_rows(df: pd.DataFrame) -> pd.DataFrame:
     return df[df["step"] == last]
 
 
-def study_table(df: pd.DataFrame, random_return: float, steps: int = STEPS) -> pd.DataFrame:
+def study_table(df: pd.DataFrame, random_return: float, steps: int = STEPS, last: int = 3) -> pd.DataFrame:
     """One row per scheme and candidate: the step reached, the seeds, the mean final evaluation
-    return with its 95% Student-t interval over seeds, how many seeds end above ``random_return``,
+    return with its 95% Student-t interval over seeds, ``last3_return`` (per seed the mean of its
+    last ``last`` evaluations, the reproduction's final performance, then the mean over seeds: less
+    noisy than one 10-episode evaluation), how many seeds end above ``random_return``,
     the final saturation, |pre-tanh| and mean Q (means over seeds), and whether the bar is met
     (only judged for runs that reached ``steps``)."""
     rows = []
     bar = RETURN_FACTOR * random_return
+    tail = (df.sort_values("step").groupby(["scheme", "candidate", "seed"], sort=False).tail(last)
+            .groupby(["scheme", "candidate", "seed"], sort=False)["eval_return"].mean())
     for (scheme, cand), g in final_rows(df).groupby(["scheme", "candidate"], sort=False):
         m, lo, hi = mean_ci95(g["eval_return"].tolist())
         sat = float(g["action_saturation"].mean())
         reached = int(g["step"].min())
         met = bool(reached >= steps and len(g) >= 2 and m >= bar and lo > bar and sat < SATURATION_BAR)
         rows.append({"scheme": scheme, "candidate": cand, "step": reached, "seeds": len(g), "final_return": m,
-                     "low": lo, "high": hi, "seeds_above_random": int((g["eval_return"] > random_return).sum()),
+                     "low": lo, "high": hi, "last3_return": float(tail.loc[(scheme, cand)].mean()),
+                     "seeds_above_random": int((g["eval_return"] > random_return).sum()),
                      "saturation": sat, "pre_tanh_abs": float(g["pre_tanh_abs"].mean()),
                      "q_mean": float(g["q_mean"].mean()), "bar_met": met if reached >= steps else None})
     return pd.DataFrame(rows)

@@ -46,6 +46,7 @@ def test_table_mean_interval_seeds_above_random_and_the_bar():
     half = 2.776 * np.std([14, 15, 16, 15, 15], ddof=1) / math.sqrt(5)  # t_{0.975, 4}
     assert good["low"] == pytest.approx(15.0 - half, rel=1e-3) and good["high"] == pytest.approx(15.0 + half, rel=1e-3)
     assert good["seeds_above_random"] == 5 and good["bar_met"] is True
+    assert good["last3_return"] == pytest.approx(7.5)  # per seed the mean of its two evaluations (0 and the final)
     assert t.loc["paper", "seeds_above_random"] == 2  # 8 and 10 > 6; 6 is not above
     assert t.loc["paper", "bar_met"] is False
     assert t.loc["saturated", "bar_met"] is False  # returns pass, saturation 0.8 >= 0.5 fails
