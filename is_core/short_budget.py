@@ -70,7 +70,7 @@ def study_table(df: pd.DataFrame, random_return: float, steps: int = STEPS, last
     rows = []
     bar = RETURN_FACTOR * random_return
     tail = (df.sort_values("step").groupby(["scheme", "candidate", "seed"], sort=False).tail(last)
-            .groupby(["scheme", "candidate", "seed"], sort=False)["eval_return"].mean())
+            .groupby(["scheme", "candidate", "seed"], sort=False)["eval_return"].mean().sort_index())
     for (scheme, cand), g in final_rows(df).groupby(["scheme", "candidate"], sort=False):
         m, lo, hi = mean_ci95(g["eval_return"].tolist())
         sat = float(g["action_saturation"].mean())
