@@ -89,10 +89,12 @@ SHORT_CANDIDATES: dict[str, tuple] = {
     # start the gradient steps when the warm-up ends
     "reg-warmup": (("action_reg", 1e-3), ("update_after", 10_000)),
     "warmup": (("update_after", 10_000),),
+    # and the best of these with twice the gradient steps per environment step
+    "reg-warmup-x2": (("action_reg", 1e-3), ("update_after", 10_000), ("update_every", 2)),
 }
 
 #: the candidates that the second stage runs with IS (the paper preset and the screen's best)
-SHORT_IS_CANDIDATES: tuple = ("paper", "action-reg")
+SHORT_IS_CANDIDATES: tuple = ("paper", "action-reg", "reg-warmup")
 
 
 def _experiments() -> dict[str, Experiment]:
