@@ -235,13 +235,47 @@ def acting(learner: MADDPG, obs: np.ndarray, received: np.ndarray) -> dict[str, 
     return {"a": back(a), "msg": back(msg), "model": back(delta), "model_trj": back(states)}
 
 
-def _max_err(ours: np.ndarray, theirs: np.ndarray) -> float:
+#: every recorded tensor of one update (forward values, gradients, the acting function) agrees within TOL
+TOL = 1e-5
+#: after 1 and 5 Adam steps (the ``seq_*`` groups) every element agrees within SEQ_TOL and at most
+#: SEQ_SHARE of a group's elements lie beyond TOL. Adam divides each gradient element by its own
+#: running scale, so an element whose gradient nearly cancels over the batch moves by a sizeable
+#: part of a learning-rate step whatever its size, and the float32 rounding of that sum (which
+#: differs between CPUs' kernels) shows up in it: measured on one AMD EPYC, 1 element of 128 of
+#: agent 1's critic bias after 5 steps on batch2 (its first moment changes sign over the steps)
+#: differs by 2.2e-5 while the other 127 agree within 2e-8; on an earlier machine all were within
+#: 1.5e-7. Dropping any of the four checked details moves whole tensors by more than 1e-4.
+SEQ_TOL = 1e-4
+SEQ_SHARE = 1e-3
+
+
+def _errors(ours: np.ndarray, theirs: np.ndarray) -> np.ndarray:
     theirs = np.asarray(theirs, dtype=np.float64)
     if ours.shape != theirs.shape and ours.size == theirs.size and ours.shape[-1:] == (1,):
         ours = ours.reshape(theirs.shape)  # our [B, 1] value heads against their [B]
     if ours.shape != theirs.shape:
         raise ValueError(f"shape {ours.shape} differs from the recording's {theirs.shape}")
-    return float(np.max(np.abs(ours - theirs))) if ours.size else 0.0
+    return np.abs(ours - theirs).ravel()
+
+
+def _max_err(ours: np.ndarray, theirs: np.ndarray) -> float:
+    e = _errors(ours, theirs)
+    return float(e.max()) if e.size else 0.0
+
+
+def group_within_tolerance(rows: list[dict[str, Any]]) -> tuple[bool, str]:
+    """Whether the rows of one group of :func:`parity_errors` meet the tolerance (``TOL``; for the
+    ``seq_*`` groups ``SEQ_TOL`` with at most ``SEQ_SHARE`` of the elements beyond ``TOL``), and why not."""
+    if not rows:
+        return False, "no tensors"
+    group = rows[0]["group"]
+    if not group.startswith("seq_") or group.startswith("seq_losses"):
+        bad = {r["name"]: r["max_abs_err"] for r in rows if not r["max_abs_err"] <= TOL}
+        return not bad, f"{group}: beyond {TOL:g}: {bad}"
+    bad = {r["name"]: r["max_abs_err"] for r in rows if not r["max_abs_err"] <= SEQ_TOL}
+    over, size = sum(r["n_over_tol"] for r in rows), sum(r["size"] for r in rows)
+    ok = not bad and over <= SEQ_SHARE * size
+    return ok, f"{group}: beyond {SEQ_TOL:g}: {bad}; {over} of {size} elements beyond {TOL:g}"
 
 
 def parity_errors(path: str | Path = DEFAULT_RECORDING) -> list[dict[str, Any]]:
@@ -255,7 +289,9 @@ def parity_errors(path: str | Path = DEFAULT_RECORDING) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
 
     def add(group: str, name: str, ours: np.ndarray, theirs: np.ndarray) -> None:
-        rows.append({"group": group, "name": name, "max_abs_err": _max_err(ours, theirs),
+        e = _errors(np.asarray(ours), theirs)
+        rows.append({"group": group, "name": name, "max_abs_err": float(e.max()) if e.size else 0.0,
+                     "n_over_tol": int((e > TOL).sum()), "size": int(e.size),
                      "max_abs_value": float(np.max(np.abs(theirs))) if np.size(theirs) else 0.0})
 
     for which, fwd, grad, seq in (("batch", "fwd", "grad", "seq_"), ("batch2", "fwd2", "grad2", "seq_b2")):
@@ -309,7 +345,8 @@ def parity_table(path: str | Path = DEFAULT_RECORDING):
     largest error, which tensor has it, and the largest recorded magnitude."""
     df = pd.DataFrame(parity_errors(path))
     worst = df.loc[df.groupby("group", sort=False)["max_abs_err"].idxmax()]
-    summary = df.groupby("group", sort=False).agg(tensors=("name", "size"), max_abs_value=("max_abs_value", "max"))
+    summary = df.groupby("group", sort=False).agg(tensors=("name", "size"), elements=("size", "sum"),
+                                                   elements_over_1e_5=("n_over_tol", "sum"), max_abs_value=("max_abs_value", "max"))
     summary["max_abs_err"] = worst.set_index("group")["max_abs_err"]
     summary["worst_tensor"] = worst.set_index("group")["name"]
     return summary.reset_index()

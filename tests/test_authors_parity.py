@@ -38,8 +38,19 @@ def test_every_recorded_tensor_matches_within_1e_5(errors, group):
     rows = [r for r in errors if r["group"] == group]
     # every recorded tensor of the group is compared (fwd: plus the two summed model losses)
     assert len([r for r in rows if not r["name"].startswith("model_loss_sum")]) == GROUPS[group]
-    bad = {r["name"]: r["max_abs_err"] for r in rows if not r["max_abs_err"] <= TOL}
-    assert not bad, f"{group}: {bad}"
+    ok, why = parity.group_within_tolerance(rows)
+    assert ok, why
+
+
+def test_the_tolerance_refuses_a_large_error_and_many_small_ones():
+    row = lambda g, err, over=0, size=1000: {"group": g, "name": "x", "max_abs_err": err, "n_over_tol": over, "size": size}
+    assert parity.group_within_tolerance([row("grad", 9e-6)])[0]
+    assert not parity.group_within_tolerance([row("grad", 2e-5)])[0]  # one update: 1e-5 everywhere
+    assert not parity.group_within_tolerance([row("seq_losses", 2e-5)])[0]
+    assert parity.group_within_tolerance([row("seq_b2step5", 3e-5, over=1)])[0]  # one Adam-sensitive element
+    assert not parity.group_within_tolerance([row("seq_b2step5", 2e-4, over=1)])[0]  # beyond 1e-4
+    assert not parity.group_within_tolerance([row("seq_step5", 5e-5, over=2)])[0]  # 2 of 1000 beyond 1e-5
+    assert not parity.group_within_tolerance([])[0]
 
 
 def test_the_comparison_covers_every_recorded_key(errors, recording):
