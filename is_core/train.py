@@ -22,65 +22,12 @@ from typing import Any, Callable, Sequence
 import torch
 
 from . import envs, maddpg
+from .collect import Collector, SeedEnvs, generators, to_members
 from .config import TrainConfig
 from .maddpg import MADDPG
 from .replay import ReplayBuffer
 from .runs import atomic_write_bytes, load_checkpoint, load_config, save_checkpoint, write_config, write_metrics
 from .schemes.base import SchemeContext
-
-
-def _to_members(x: torch.Tensor) -> torch.Tensor:
-    """Env layout ``[S, E, N, F]`` -> member-major ``[S, N, E, F]``."""
-    return x.transpose(1, 2)
-
-
-def _to_env(x: torch.Tensor) -> torch.Tensor:
-    return x.transpose(1, 2)
-
-
-class SeedEnvs:
-    """One batched environment per seed (independent generators), stepped together.
-
-    ``reset() -> obs[S, E, N, O]``; ``step(actions[S, E, N, A])`` -> stacked outputs.
-    """
-
-    def __init__(self, env_id: str, seeds, num_envs: int, device, seed_offset: int = 0, same_seed: int | None = None):
-        self.envs = [envs.make(env_id, num_envs, device=device, seed=(same_seed if same_seed is not None else s + seed_offset)) for s in seeds]
-        self.same_seed, self.seeds, self.seed_offset = same_seed, list(seeds), seed_offset
-        e = self.envs[0]
-        self.n_agents, self.obs_dim, self.action_dim, self.episode_length = e.n_agents, e.obs_dim, e.action_dim, e.episode_length
-        self.fixed_length = e.fixed_length
-        self.check_finite = True  # the trainer turns it off: its actions are tanh outputs, and the check reads the device
-
-    def reset(self) -> torch.Tensor:
-        if self.same_seed is not None:
-            return torch.stack([e.reset(seed=self.same_seed) for e in self.envs])
-        return torch.stack([e.reset(seed=s + self.seed_offset) for e, s in zip(self.envs, self.seeds)])
-
-    def step(self, actions: torch.Tensor):
-        outs = [e.step(a, check_finite=self.check_finite) for e, a in zip(self.envs, actions)]
-        obs = torch.stack([o[0] for o in outs])
-        reward = torch.stack([o[1] for o in outs])
-        term = torch.stack([o[2] for o in outs])
-        trunc = torch.stack([o[3] for o in outs])
-        final = torch.stack([o[4]["final_obs"] for o in outs])
-        return obs, reward, term, trunc, final
-
-    def get_state(self) -> list[dict]:
-        return [e.get_state() for e in self.envs]
-
-    def set_state(self, states: list[dict]) -> None:
-        for e, s in zip(self.envs, states):
-            e.set_state(s)
-
-
-def _generators(seeds, offset: int, device) -> list[torch.Generator]:
-    gens = []
-    for s in seeds:
-        g = torch.Generator(device=device)
-        g.manual_seed(int(s) * 7_777_777 + offset)
-        gens.append(g)
-    return gens
 
 
 #: an action component counts as saturated when ``|a| > SATURATION`` (tanh' < 0.02 there)
@@ -114,19 +61,19 @@ def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int,
     saturated, pre_abs = obs.new_zeros(s), obs.new_zeros(s)
     log: dict[str, list] = {"obs": [obs], "actions": [], "rewards": [], "messages": []}
     for t in range(ev.episode_length):
-        o = _to_members(obs)
+        o = to_members(obs)
         pre = learner.agents.policy(o, received, pre_activation=True)
         act = torch.tanh(pre)
         saturated += (act.abs() > SATURATION).flatten(1).to(obs.dtype).mean(-1)
         pre_abs += pre.abs().flatten(1).mean(-1)
         msg, extras = send(o, act, received, training=False)
-        obs, reward, term, trunc, final = ev.step(_to_env(act))
+        obs, reward, term, trunc, final = ev.step(to_members(act))
         total += reward.mean(dim=-1).mean(dim=-1)  # per-agent mean, averaged over episodes
         if record:
             log["obs"].append(final)
-            log["actions"].append(_to_env(act))
+            log["actions"].append(to_members(act))
             log["rewards"].append(reward)
-            log["messages"].append(_to_env(msg))
+            log["messages"].append(to_members(msg))
             for k, v in extras.items():
                 log.setdefault(k, []).append(v)
         received = msg if deliver is None else deliver(msg)
@@ -162,13 +109,13 @@ class Trainer:
             self._send = torch.compile(self._send, mode=maddpg.COMPILE_MODE, dynamic=False)
         self.replay = ReplayBuffer(len(seeds), cfg.buffer_size, e.n_agents, e.obs_dim, e.action_dim,
                                    self.learner.scheme.message_dim, device=self.device)
-        self.noise_gens = _generators(seeds, 11, self.device)
-        self.sample_gens = _generators(seeds, 23, self.device)
+        self.noise_gens = generators(seeds, 11, self.device)
+        self.sample_gens = generators(seeds, 23, self.device)
         self.metrics: list[dict[str, Any]] = []
-        self.step = 0  # environment steps per seed
         self.updates = 0
-        self._reset_episode_state()
         self._reset_accumulators()
+        self.collector = Collector(cfg, self.envs, self.replay, self._policy, self._send, self.learner.scheme.message_dim,
+                                   self.noise_gens, self.device, self._add_returns)
         self.wall_time = 0.0
         if self.run_dir is not None:
             has_run = (self.run_dir / "config.json").exists()
@@ -183,21 +130,6 @@ class Trainer:
                 write_config(self.run_dir, cfg, self.envs.envs[0].settings())
 
     # ------------------------------------------------------------------ state
-    def _reset_episode_state(self) -> None:
-        obs = _to_members(self.envs.reset())
-        s, n, b, o = obs.shape
-        a, d = self.ctx.action_dim, self.learner.scheme.message_dim
-        self.obs = obs
-        self.received = obs.new_zeros(s, n, b, d)       # m^{t-1}
-        self.obs_prev = torch.zeros_like(obs)           # o^{t-1}
-        self.act_prev = obs.new_zeros(s, n, b, a)       # a^{t-1}
-        self.msg_pp = obs.new_zeros(s, n, b, d)         # m^{t-2}
-        self.first = obs.new_ones(s, 1, b, 1)           # t == 0
-        self.episode_t = 0                              # t of the current episodes (all envs step in lockstep)
-        self.episode_ended = False
-        self.episode_return = obs.new_zeros(s, b)
-        self.pending_updates = 0.0
-
     def _reset_accumulators(self) -> None:
         s = len(self.cfg.seeds)
         # on the training device: adding a loss in never waits for the device (read once per evaluation)
@@ -211,7 +143,7 @@ class Trainer:
             "optimizers": {k: o.state_dict() for k, o in self.learner.optimizers().items()},
             "replay": self.replay.state_dict(),
             "envs": self.envs.get_state(),
-            "loop": {k: getattr(self, k) for k in ("obs", "received", "obs_prev", "act_prev", "msg_pp", "first", "episode_t", "episode_return", "pending_updates", "step", "updates", "wall_time")},
+            "loop": {**self.collector.state(), "updates": self.updates, "wall_time": self.wall_time},
             "acc": self.acc,
             "generators": {"noise": [g.get_state() for g in self.noise_gens], "sample": [g.get_state() for g in self.sample_gens]},
             "metrics": self.metrics,
@@ -225,8 +157,8 @@ class Trainer:
             optimizers[k].load_state_dict(v)
         self.replay.load_state_dict(state["replay"])
         self.envs.set_state(state["envs"])
-        for k, v in state["loop"].items():
-            setattr(self, k, v)
+        self.collector.load_state(state["loop"])
+        self.updates, self.wall_time = state["loop"]["updates"], state["loop"]["wall_time"]
         self.acc = state["acc"]
         for g, st in zip(self.noise_gens, state["generators"]["noise"]):
             g.set_state(st)
@@ -240,65 +172,28 @@ class Trainer:
     def _messages(self, obs: torch.Tensor, act: torch.Tensor, received: torch.Tensor) -> torch.Tensor:
         return self.learner.agents.send(obs, act, received, training=True)[0]
 
-    @torch.no_grad()
     def collect(self) -> torch.Tensor:
-        """One step of every training environment; stores the rows; returns ``done[S, E]``."""
-        cfg, s = self.cfg, len(self.cfg.seeds)
-        n, e, a = self.ctx.n_agents, self.cfg.num_envs, self.ctx.action_dim
-        warmup = self.step < cfg.warmup_steps
-        if warmup:
-            act = torch.stack([2 * torch.rand(n, e, a, generator=g, device=self.device) - 1 for g in self.noise_gens])
-        else:
-            act = self._policy(self.obs, self.received)
-            if cfg.exploration_sigma > 0:
-                noise = torch.stack([torch.randn(n, e, a, generator=g, device=self.device) for g in self.noise_gens])
-                act = (act + cfg.exploration_sigma * noise).clamp(-1.0, 1.0)
-        if warmup and cfg.warmup_messages == "zero":  # the authors' warm-up sends nothing
-            msg = torch.zeros_like(self.received)
-        else:
-            msg = self._send(self.obs, act, self.received)
-        next_obs, reward, term, trunc, final = self.envs.step(_to_env(act))
-        t = lambda x: x.transpose(1, 2)  # member-major [S,N,E,F] -> replay rows [S,E,N,F]
-        first_step = self.episode_t == 0
-        if cfg.store_first_step or not first_step:
-            self.replay.add(obs_prev=t(self.obs_prev), act_prev=t(self.act_prev), msg_pp=t(self.msg_pp), first=self.first[:, 0],
-                            obs=t(self.obs), act=t(act), msg_prev=t(self.received), reward=reward, next_obs=final,
-                            done=term.to(reward.dtype).unsqueeze(-1))
-        self.episode_return += reward.mean(-1)
-        done = term | trunc
-        if cfg.reset_stored_message or not first_step:
-            self.msg_pp = self.received
-        # else the authors' slip: m^{t-2} of the t = 1 row stays the message of step T-2 of the last episode
-        self.obs_prev, self.act_prev, self.received = self.obs, act, msg
-        self.obs = _to_members(next_obs)
-        self.first = torch.zeros_like(self.first)
-        self.episode_t += 1
-        # fixed-length episodes in lockstep end on the step counter: no read of ``done`` from the device
-        self.episode_ended = (self.episode_t >= self.envs.episode_length if self.envs.fixed_length
-                              else bool(done.any()))
-        if self.episode_ended:
-            d = done.view(s, 1, e, 1).to(self.obs.dtype)
-            keep = 1.0 - d
-            self.received, self.act_prev, self.obs_prev = self.received * keep, self.act_prev * keep, self.obs_prev * keep
-            if cfg.reset_stored_message:
-                self.msg_pp = self.msg_pp * keep
-            self.first = d
-            self.episode_t = 0
-            self.acc["return_sum"] += (self.episode_return * done).sum(-1).double()
-            self.acc["return_count"] += done.sum(-1).double()
-            self.episode_return = self.episode_return * (~done)
-            if cfg.updates_per_episode == "ceil":  # the authors' `for j in range(ep_len): if j % update_every == 0`
-                self.pending_updates += e * math.ceil(self.envs.episode_length / cfg.update_every)
-        self.step += e
-        if cfg.updates_per_episode == "fraction":
-            self.pending_updates += e / cfg.update_every
-        return done
+        """One step of every training environment (:class:`is_core.collect.Collector`); returns ``done[S, E]``."""
+        return self.collector.collect()
+
+    @property
+    def step(self) -> int:
+        """Environment steps per seed so far."""
+        return self.collector.step
+
+    @property
+    def episode_ended(self) -> bool:
+        """Whether the last step ended the episodes (all environments run in lockstep)."""
+        return self.collector.episode_ended
+
+    def _add_returns(self, return_sum: torch.Tensor, count: torch.Tensor) -> None:
+        self.acc["return_sum"] += return_sum
+        self.acc["return_count"] += count
 
     def train_updates(self) -> None:
         """The gradient steps owed for the episode(s) that just ended."""
         cfg = self.cfg
-        k = int(self.pending_updates)
-        self.pending_updates -= k
+        k = self.collector.take_updates()
         if len(self.replay) < cfg.min_replay_rows:
             return  # updates run during the warm-up too, from update_after stored rows on (as in the authors' code)
         for _ in range(k):
@@ -314,7 +209,14 @@ class Trainer:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> list[dict[str, Any]]:
-        """Train until ``total_steps``; evaluate, log and checkpoint on schedule. Returns the metrics rows."""
+        """Train until ``total_steps``; returns the metrics rows. The schedule of Algorithm 1:
+
+        - every environment step: :meth:`collect` (act, send the messages, step, store the row);
+        - at every episode end: the owed gradient steps, :meth:`train_updates` (critic, actor and,
+          for IS, the ITGM's predictors, then the targets);
+        - every ``eval_every`` steps: the deterministic evaluation and a metrics row per seed, and
+          every ``checkpoint_every`` steps a checkpoint (always at the end, with ``weights.pt``).
+        """
         cfg = self.cfg
         bar = None
         if cfg.progress:

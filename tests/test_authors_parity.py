@@ -225,7 +225,7 @@ def test_authors_warmup_sends_zero_messages_and_keeps_the_stale_message():
     tr = _trainer(warmup_steps=0, warmup_messages="computed")
     rows = []
     for _ in range(100):
-        before = tr.received.clone()
+        before = tr.collector.received.clone()
         tr.collect()
         rows.append(before)  # m^{t-1} received at each step
     d = tr.replay.data
