@@ -305,11 +305,12 @@ PRESETS["book_r1"] = dataclasses.replace(PRESETS["book"], **ROUND1_VALUES)
 # The authors' code, detail by detail (AUTHORS_UPDATE), with the book's denser evaluation: the
 # update that tests/test_authors_parity.py checks against the recording of their TensorFlow graph.
 PRESETS["authors"] = dataclasses.replace(PRESETS["book"], **AUTHORS_UPDATE)
-# The short-budget recipe (book/short_budget.md): the `paper` preset with the best candidate of the
-# short-budget study, Lowe et al.'s penalty on the actors' pre-activations and no gradient step
-# before the random warm-up's 10,000 steps are stored (update_after = warmup_steps), with the
-# book's evaluation. The study's table (notebooks/short_budget.ipynb) is the measured reason.
-SHORT_RECIPE: dict[str, Any] = {"action_reg": 1e-3, "update_after": 10_000}
+# The short-budget recipe (book/short_budget.md): the `paper` preset with the candidate of the
+# short-budget study that met its bar, Lowe et al.'s penalty on the actors' pre-activations, no
+# gradient step before the random warm-up's 10,000 steps are stored (update_after = warmup_steps)
+# and one gradient step per 2 environment steps instead of 4, with the book's evaluation. The
+# study's table (notebooks/short_budget.ipynb) is the measured reason.
+SHORT_RECIPE: dict[str, Any] = {"action_reg": 1e-3, "update_after": 10_000, "update_every": 2}
 PRESETS["short"] = dataclasses.replace(PRESETS["book"], **SHORT_RECIPE)
 # The notebooks' default (CI) runs: the tiny budget with small networks, so that every figure
 # notebook trains what it draws in seconds; the book and full profiles use "book"/"paper".

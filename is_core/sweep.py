@@ -94,7 +94,7 @@ SHORT_CANDIDATES: dict[str, tuple] = {
 }
 
 #: the candidates that the second stage runs with IS (the paper preset and the screen's best)
-SHORT_IS_CANDIDATES: tuple = ("paper", "action-reg", "reg-warmup")
+SHORT_IS_CANDIDATES: tuple = ("paper", "action-reg", "reg-warmup", "reg-warmup-x2")
 
 
 def _experiments() -> dict[str, Experiment]:

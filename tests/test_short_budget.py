@@ -89,9 +89,11 @@ def test_short_resolves_wherever_the_paper_preset_does_and_differs_only_by_its_l
         for scheme in scheme_names():
             assert _resolves("short", env, scheme) == _resolves("paper", env, scheme), (env, scheme)
     paper, short = recipe_fields(PRESETS["paper"]), recipe_fields(PRESETS["short"])
-    assert {k for k in paper if paper[k] != short[k]} == set(SHORT_RECIPE) == {"action_reg", "update_after"}
+    assert {k for k in paper if paper[k] != short[k]} == set(SHORT_RECIPE) == {"action_reg", "update_after", "update_every"}
     assert recipe_name(PRESETS["short"]) == "short" and PRESETS["short"].action_reg == 1e-3
     assert PRESETS["short"].update_after == PRESETS["short"].warmup_steps == 10_000  # no gradient step in the warm-up
+    assert PRESETS["short"].update_every == 2 and PRESETS["paper"].update_every == 4
     # the study's candidate with the same maths is the short recipe (its folder ends in __short)
-    assert sb.candidate_recipes()["short"] == "reg-warmup"
+    assert sb.candidate_recipes()["short"] == "reg-warmup-x2"
+    assert sb.candidate_recipes()["action_reg=0.001+update_after=10000"] == "reg-warmup"
     assert sb.candidate_recipes()["action_reg=0.001"] == "action-reg"
