@@ -195,6 +195,15 @@ def figure_runs(names: Sequence[str], profile: str = "book", envs: Sequence[str]
     return out, list(prof.seeds), prof.steps, preset(prof.preset)
 
 
+def command(names: Sequence[str], profile: str = "book", match: Sequence[str] = ()) -> str:
+    """The one ``sweep`` command line that (re)trains the runs of ``names`` under ``profile``
+    (what every figure page prints under its figure)."""
+    unknown = [n for n in names if n not in EXPERIMENTS]
+    if unknown:
+        raise ValueError(f"unknown experiment(s) {unknown}; allowed: {', '.join(EXPERIMENTS)}")
+    return " ".join(["python -m is_core sweep", *names, "--profile", profile, *(f"--match {m}" for m in match)])
+
+
 def select(job_list: Sequence[Job], match: Sequence[str] = ()) -> list[Job]:
     """The jobs whose run folder name contains every text of ``match`` (all jobs when it is empty);
     an empty selection is an error naming the folders there were."""
@@ -500,7 +509,7 @@ def format_plan(rows: Sequence[dict[str, Any]]) -> str:
     import pandas as pd
 
     df = pd.DataFrame(rows)
-    total = df["cpu_hours"].sum(min_count=1)
+    total = df["cpu_hours"].sum()  # NaN (no stored run to measure) counts as 0 here, and is named below
     text = df.to_string(index=False, float_format=lambda x: f"{x:.2f}")
     unknown = int(df["cpu_hours"].isna().sum())
     return text + f"\nestimated CPU time: {total:.2f} h" + (f" (+ {unknown} job(s) of a scheme with no stored run to measure)" if unknown else "")

@@ -74,6 +74,17 @@ def test_figure_notebooks_read_their_runs_from_the_experiments():
         sweep.figure_runs(["fig7"], "book")
 
 
+def test_each_figure_prints_the_sweep_command_that_retrains_it(capsys):
+    from is_core.__main__ import main
+
+    cmd = sweep.command(["fig6-pp-n2", "fig6-pp-n3"], "ci")
+    assert cmd == "python -m is_core sweep fig6-pp-n2 fig6-pp-n3 --profile ci"
+    assert main(cmd.split()[3:] + ["--dry-run", "--results", "runs/none"]) == 0  # the line is one the CLI takes
+    assert capsys.readouterr().out.count(" missing ") == 6
+    with pytest.raises(ValueError, match="unknown experiment"):
+        sweep.command(["fig9"])
+
+
 def test_match_keeps_the_jobs_whose_folder_contains_every_text():
     all_jobs = sweep.jobs(["short-budget"], "book", "runs/x")
     picked = sweep.select(all_jobs, ["update_after"])
