@@ -34,6 +34,7 @@ import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+from is_core.bench import publish  # noqa: E402
 from is_core.envs import make, registered_ids  # noqa: E402
 
 CN_ID = "CN-N3-v0"
@@ -179,11 +180,7 @@ def main(argv: list[str] | None = None) -> None:
         ratio = " / " in name
         cells = [("-" if r is None else f"{r:.1f}x") if ratio else _fmt(r) for r in rates]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out != "-":
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text)
+    publish("\n".join(lines) + "\n", args.out)
 
 if __name__ == "__main__":
     main()

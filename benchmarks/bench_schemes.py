@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from is_core.bench import publish
 from is_core.config import preset
 from is_core.schemes import registered_schemes
 from is_core.train import Trainer
@@ -92,11 +93,7 @@ def main(argv=None) -> None:
         lo, hi = r["spread"]
         lines.append(f"| {r['label']} | {r['rate']:.0f} | {lo:.0f}-{hi:.0f} | {r['rate'] / base:.2f} | {r['cpu_rate']:.0f} | "
                      f"{r['cpu_rate'] / cpu_base:.2f} | {r['message_dim']} | {r['extra_dim']} | {r['params']:,} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out != "-":
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text)
+    publish("\n".join(lines) + "\n", args.out)
 
 if __name__ == "__main__":
     main()

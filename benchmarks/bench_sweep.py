@@ -27,6 +27,7 @@ from pathlib import Path
 
 import torch
 
+from is_core.bench import publish
 from is_core import sweep
 from is_core.config import preset
 from is_core.experiments import run_name
@@ -83,11 +84,7 @@ def main(argv=None) -> None:
             target = f"within 10% of local x{workers}: {m / many:.2f} ({'met' if m / many <= 1.10 else 'missed'})"
         runs = ", ".join(f"{t:.1f}" for t in times[(backend, workers)])
         lines.append(f"| {backend} | {workers} | {m:.1f} | {runs} | {m / one:.3f} | {target} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.out != "-":
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text)
+    publish("\n".join(lines) + "\n", args.out)
 
 
 if __name__ == "__main__":

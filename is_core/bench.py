@@ -469,9 +469,15 @@ def main(argv=None) -> str:
             "every ratio is the median of the ratios within a round; "
             "*spread*: (max - min) / median of a row's timings. Written by `python -m is_core.bench"
             + (" --ablations" + (" --compile" if args.compile else "") if args.ablations else "") + "`.")
-    text = table(cases, peak, note)
+    return publish(table(cases, peak, note), out)
+
+
+def publish(text: str, out) -> str:
+    """Print a benchmark's table and write it to ``out`` (a path; ``"-"``: print only), where the
+    book's performance page includes it. Every benchmark script ends with this."""
     print(text)
     if str(out) != "-":
+        out = Path(out)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text)
     return text

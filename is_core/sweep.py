@@ -146,15 +146,20 @@ class Job:
         return self.run_dir.name
 
 
-def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "book/results") -> list[Job]:
-    """The jobs of the named experiments under ``profile``, without duplicates (two experiments
-    that need the same run share its job)."""
+def _profile_of(names: Sequence[str], profile: str) -> Profile:
+    """The profile, once the experiment names and the profile name are checked (errors name the allowed ones)."""
     unknown = [n for n in names if n not in EXPERIMENTS]
     if unknown:
         raise ValueError(f"unknown experiment(s) {unknown}; allowed: {', '.join(EXPERIMENTS)}")
     if profile not in PROFILES:
         raise ValueError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
-    prof = PROFILES[profile]
+    return PROFILES[profile]
+
+
+def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "book/results") -> list[Job]:
+    """The jobs of the named experiments under ``profile``, without duplicates (two experiments
+    that need the same run share its job)."""
+    prof = _profile_of(names, profile)
     root = resolve_results(results)
     out: dict[str, Job] = {}
     for name in names:
@@ -176,12 +181,7 @@ def figure_runs(names: Sequence[str], profile: str = "book", envs: Sequence[str]
     :class:`~is_core.experiments.RunRequest` s in the experiments' order without repeats, the seeds,
     the steps and the base config. ``envs``/``schemes`` narrow the selection (empty: all); a study
     experiment (requests with their own recipe or budget) is refused, its notebook reads it."""
-    unknown = [n for n in names if n not in EXPERIMENTS]
-    if unknown:
-        raise ValueError(f"unknown experiment(s) {unknown}; allowed: {', '.join(EXPERIMENTS)}")
-    if profile not in PROFILES:
-        raise ValueError(f"unknown profile {profile!r}; allowed: {', '.join(PROFILES)}")
-    prof = PROFILES[profile]
+    prof = _profile_of(names, profile)
     out: list = []
     for name in names:
         for r in EXPERIMENTS[name].requests:
@@ -198,9 +198,7 @@ def figure_runs(names: Sequence[str], profile: str = "book", envs: Sequence[str]
 def command(names: Sequence[str], profile: str = "book", match: Sequence[str] = ()) -> str:
     """The one ``sweep`` command line that (re)trains the runs of ``names`` under ``profile``
     (what every figure page prints under its figure)."""
-    unknown = [n for n in names if n not in EXPERIMENTS]
-    if unknown:
-        raise ValueError(f"unknown experiment(s) {unknown}; allowed: {', '.join(EXPERIMENTS)}")
+    _profile_of(names, profile)
     return " ".join(["python -m is_core sweep", *names, "--profile", profile, *(f"--match {m}" for m in match)])
 
 
