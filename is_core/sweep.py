@@ -123,6 +123,10 @@ def _experiments() -> dict[str, Experiment]:
     ex.append(Experiment("short-budget-100k", "The short-budget study at twice the budget: MADDPG and IS with the short "
                          "recipe on PP-N2, 5 seeds, 100,000 steps (continuing the 50,000-step runs where their checkpoints exist)",
                          tuple(Request("PP-N2-v0", s, preset="short", steps=100_000, seeds=(0, 1, 2, 3, 4)) for s in ("maddpg", "is"))))
+    ex.append(Experiment("short-budget-confirm", "The short recipe where the paper preset is compared: MADDPG on PP-N3 and "
+                         "CN-N3, the paper and short presets, 3 seeds, 50,000 steps",
+                         tuple(Request(env, "maddpg", preset=p, steps=50_000, seeds=(0, 1, 2))
+                               for env in ("PP-N3-v0", "CN-N3-v0") for p in ("book", "short"))))
     ex.append(Experiment("authors-parity", "IS on PP-N2 beside the authors' curve: the authors and paper presets, 3 seeds, "
                          "100,000 steps",
                          tuple(Request("PP-N2-v0", "is", preset=p, steps=100_000, seeds=(0, 1, 2)) for p in ("authors", "book"))))
