@@ -84,6 +84,34 @@ def study_table(df: pd.DataFrame, random_return: float, steps: int = STEPS, last
     return pd.DataFrame(rows)
 
 
+#: where the short recipe is checked against the paper preset beyond PP-N2 (sweep experiment
+#: ``short-budget-confirm``: MADDPG, 3 seeds, 50,000 steps)
+CONFIRM_ENVS = ("PP-N3-v0", "CN-N3-v0")
+
+
+def confirm_candidates() -> dict[str, tuple]:
+    """The two recipes of the confirmation: the paper preset and ``short`` (as overrides of it)."""
+    from .config import SHORT_RECIPE
+
+    return {"paper": (), "short": tuple(SHORT_RECIPE.items())}
+
+
+def confirmation_table(results: str | Path, envs=CONFIRM_ENVS, steps: int = STEPS) -> pd.DataFrame:
+    """:func:`study_table` of the paper preset and ``short`` on each of ``envs`` (an ``env`` column,
+    and ``difference``: short's mean final return minus the paper preset's on that env)."""
+    from .train import reference_returns
+
+    parts = []
+    for env in envs:
+        df = study_results(results, env, steps, confirm_candidates())
+        if df.empty:
+            continue
+        t = study_table(df, reference_returns(env)["random"], steps).assign(env=env)
+        means = t.set_index("candidate")["final_return"]
+        parts.append(t.assign(difference=means.get("short", np.nan) - means.get("paper", np.nan)))
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+
+
 def best_candidates(table: pd.DataFrame, scheme: str = "maddpg", k: int = 3) -> list[str]:
     """The ``k`` candidates of ``scheme`` with the highest lower interval end (ties: higher mean)
     among the runs that reached the budget; ``paper`` is the baseline and never counted."""

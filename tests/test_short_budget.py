@@ -97,3 +97,14 @@ def test_short_resolves_wherever_the_paper_preset_does_and_differs_only_by_its_l
     assert sb.candidate_recipes()["short"] == "reg-warmup-x2"
     assert sb.candidate_recipes()["action_reg=0.001+update_after=10000"] == "reg-warmup"
     assert sb.candidate_recipes()["action_reg=0.001"] == "action-reg"
+
+
+def test_the_confirmation_compares_the_paper_preset_with_short_by_their_folder_suffixes():
+    from is_core.config import PRESETS, TrainConfig, recipe_name
+
+    recipes = sb.candidate_recipes(sb.confirm_candidates())
+    assert recipes == {"": "paper", "short": "short"}
+    cfg = TrainConfig.from_dict(dict(sb.confirm_candidates()["short"]), base=PRESETS["book"])
+    assert recipe_name(cfg) == "short"
+    folders = {j.run_dir.name for j in sweep.jobs(["short-budget-confirm"], "book")}
+    assert folders == {f"{e}__maddpg__50000steps__seeds0-1-2{suffix}" for e in sb.CONFIRM_ENVS for suffix in ("", "__short")}
