@@ -68,6 +68,8 @@ PROFILES: ProfileTable = {
         "table1": {"experiments": ["table1"], "profile": "book_r1", "results": "book/results", "train_missing": False},
         "fig6": {"experiments": ["fig6-pp-n2", "fig6-pp-n3"], "schemes": [], "profile": "book_r1", "results": "book/results",
                  "train_missing": False},
+        # the analyses of issue 11 over every stored run of the settings with learned runs
+        "imagination": {"envs": ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"]},
         # one table per recipe of stored runs: the short recipe's PP-N2 grid, then round 1's 30,000-step runs
         "reproduction": {"results": "book/results", "recipes": ["short", "paper_r1"]},
     },
