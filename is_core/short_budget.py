@@ -40,14 +40,16 @@ def candidate_recipes(candidates: Mapping[str, tuple] | None = None) -> dict[str
 
 
 def study_results(results: str | Path, env: str = ENV, steps: int = STEPS,
-                  candidates: Mapping[str, tuple] | None = None) -> pd.DataFrame:
+                  candidates: Mapping[str, tuple] | None = None, schemes=("maddpg", "is")) -> pd.DataFrame:
     """The metrics rows of the study's runs below ``results`` (unfinished runs as far as they got),
-    with a ``candidate`` column; only runs of ``steps`` total steps on ``env`` with H = 5 (IS)."""
+    with a ``candidate`` column; only runs of ``schemes`` with ``steps`` total steps on ``env``
+    with H = 5 (IS), so that Fig. 3's other schemes at the same recipe stay out of the study."""
     from .runs import load_all_metrics
 
     recipes = candidate_recipes(candidates)
     df = load_all_metrics(resolve_results(results), complete_only=False)
-    df = df[(df["env"] == env) & (df["total_steps"] == steps) & (df["horizon"] == 5) & df["recipe"].isin(list(recipes))]
+    df = df[(df["env"] == env) & (df["total_steps"] == steps) & (df["horizon"] == 5) & df["recipe"].isin(list(recipes))
+            & df["scheme"].isin(list(schemes))]
     df = df.assign(candidate=df["recipe"].map(recipes))
     order = {name: k for k, name in enumerate(recipes.values())}
     return df.sort_values(["scheme", "candidate", "seed", "step"], key=lambda c: c.map(order) if c.name == "candidate" else c,
