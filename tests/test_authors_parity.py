@@ -261,6 +261,45 @@ def test_authors_preset_trains_and_resumes(tmp_path):
     assert all(np.isfinite(r["q_mean"]) for r in full.metrics)
 
 
+def _round1_metrics_of_f639b94():
+    """The same runs trained by the code of commit f639b94 itself, on this machine (a git worktree of
+    that commit, run in a subprocess): float32 rounding differs between CPUs' kernels, so the bitwise
+    check is against the old code here. None where git or the commit is not available (then the
+    recording made with it, tests/data/round1_metrics_f639b94.json, is the reference)."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        wt = Path(tmp) / "f639b94"
+        if subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", str(wt), "f639b94"],
+                          capture_output=True).returncode != 0:
+            return None
+        try:
+            code = (
+                "import json, torch\n"
+                "from is_core.config import preset\n"
+                "from is_core.train import Trainer\n"
+                "out = {}\n"
+                "for scheme in ('maddpg', 'is'):\n"
+                "    cfg = preset('tiny', env='PP-N2-v0', scheme=scheme, seeds=(0, 1), total_steps=1000, warmup_steps=300,\n"
+                "                 eval_every=500, checkpoint_every=500, threads=1)\n"
+                "    tr = Trainer(cfg); tr.run(); out[scheme] = tr.metrics\n"
+                "print(json.dumps(out))\n")
+            res = subprocess.run([sys.executable, "-c", code], cwd=wt, capture_output=True, text=True,
+                                 env={**__import__("os").environ, "PYTHONPATH": str(wt)})
+            if res.returncode != 0:
+                raise RuntimeError(res.stderr[-2000:])
+            got = json.loads(res.stdout.strip().splitlines()[-1])
+            keys = json.loads((root / "tests" / "data" / "round1_metrics_f639b94.json").read_text())
+            return {s: [{k: r[k] for k in keys[s][0]} for r in rows] for s, rows in got.items()}
+        finally:
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(wt)], capture_output=True)
+
+
 def test_round1_reading_is_bitwise_the_code_before_round_2():
     """The presets with ROUND1_VALUES reproduce, bit for bit, the metrics the code of commit f639b94
     (before the round-2 fields existed) wrote for the same runs (tests/data/round1_metrics_f639b94.json:
@@ -270,7 +309,7 @@ def test_round1_reading_is_bitwise_the_code_before_round_2():
 
     from is_core.config import ROUND1_VALUES
 
-    expected = json.loads((Path(__file__).parent / "data" / "round1_metrics_f639b94.json").read_text())
+    expected = _round1_metrics_of_f639b94() or json.loads((Path(__file__).parent / "data" / "round1_metrics_f639b94.json").read_text())
     for scheme, rows in expected.items():
         cfg = preset("tiny", env="PP-N2-v0", scheme=scheme, seeds=(0, 1), total_steps=1000, warmup_steps=300, eval_every=500,
                      checkpoint_every=500, threads=1, **ROUND1_VALUES)
