@@ -142,7 +142,7 @@ class Collector:
     @torch.no_grad()
     def collect(self) -> torch.Tensor:
         """One environment step of every seed; stores the rows; returns ``done[S, E]``."""
-        cfg, s, e = self.cfg, len(self.cfg.seeds), self.cfg.num_envs
+        cfg, e = self.cfg, self.cfg.num_envs
         warmup = self.step < cfg.warmup_steps
         act = self.actions()
         if warmup and cfg.warmup_messages == "zero":  # the authors' warm-up sends nothing
