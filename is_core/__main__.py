@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from .config import PRESETS, TrainConfig
+from .tblog import LOGGERS
 
 
 def _add_config_options(p: argparse.ArgumentParser) -> None:
@@ -36,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--preset", default="paper", choices=list(PRESETS), help="named settings the fields below override (default paper)")
     tr.add_argument("--steps", dest="steps_alias", default=None, help="alias of --total-steps")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    tr.add_argument("--log", action="append", default=[], choices=["tensorboard"],
+    tr.add_argument("--log", action="append", default=[], choices=list(LOGGERS),
                     help="also log every metrics.csv column per seed to OUT/tensorboard (needs the tensorboard package)")
     _add_config_options(tr)
     ev = sub.add_parser("evaluate", help="evaluate the last checkpoint of a run folder")
@@ -55,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--results", default="book/results", help="results root; with Ray on a cluster it must be a path every node sees (default book/results)")
     sw.add_argument("--match", action="append", default=[], metavar="TEXT",
                     help="keep only the jobs whose run folder name contains TEXT (repeatable: all must match)")
-    sw.add_argument("--log", action="append", default=[], choices=["tensorboard"],
+    sw.add_argument("--log", action="append", default=[], choices=list(LOGGERS),
                     help="also log each run's metrics to <run folder>/tensorboard (needs the tensorboard package)")
     sw.add_argument("--dry-run", action="store_true", help="print the jobs, their state and an estimated CPU time; train nothing")
     return parser
