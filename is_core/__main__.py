@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from .config import PRESETS, TrainConfig
+from .sweep import PROFILES as SWEEP_PROFILES
 from .tblog import LOGGERS
 
 
@@ -49,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "their checkpoints, missing ones are trained; one job = one run folder with its seeds stacked.")
     sw.add_argument("names", nargs="*", metavar="NAME", help="experiments (see --list)")
     sw.add_argument("--list", action="store_true", help="print the experiments with their job counts and exit")
-    sw.add_argument("--profile", default="book", help="budget, seeds and preset: ci, book_r1, book or full (default book)")
+    sw.add_argument("--profile", default="book", choices=list(SWEEP_PROFILES),
+                    help="budget, seeds and preset (is_core.sweep.PROFILES; default book)")
     sw.add_argument("--backend", default="local", choices=["local", "ray"], help="local: a process pool; ray: one Ray task per job (default local)")
     sw.add_argument("--workers", type=int, default=None, help="parallel jobs (local: default one per core; ray: CPUs of a local Ray instance)")
     sw.add_argument("--address", default=None, help="Ray cluster address for ray.init (default: start a local Ray instance)")

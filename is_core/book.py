@@ -61,8 +61,8 @@ PROFILES: ProfileTable = {
         # under the sweep profile of the stored runs (book_r1: round 1's 30,000 steps, 3 seeds)
         # Fig. 3: the panel trained with the short recipe (PP-N2, 50,000 steps, 5 seeds), the first whose
         # runs learned; round 1's 30,000-step panels are judged in the reproduction report's second table
-        "fig3": {"experiments": ["fig3-pp-n2"], "schemes": [], "profile": "short", "results": "book/results",
-                 "train_missing": False},
+        "fig3": {"experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4", "fig3-cn-n3", "fig3-tj-n3", "fig3-tj-n4"],
+                 "schemes": [], "profile": "short", "results": "book/results", "train_missing": False},
         "fig5": {"experiments": ["table1"], "env": "PP-N3-v0", "profile": "book_r1", "results": "book/results",
                  "train_missing": False},
         "table1": {"experiments": ["table1"], "profile": "book_r1", "results": "book/results", "train_missing": False},
@@ -71,7 +71,7 @@ PROFILES: ProfileTable = {
         # the analyses of issue 11 over every stored run of the settings with learned runs
         "imagination": {"envs": ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"]},
         # one table per recipe of stored runs: the short recipe's PP-N2 grid, then round 1's 30,000-step runs
-        "reproduction": {"results": "book/results", "recipes": ["short", "paper_r1"]},
+        "reproduction": {"results": "book/results", "recipes": ["short", "paper_r1"], "fig3_profile": "short"},
     },
     # Everything at the paper's scale (hours for the training notebooks).
     "full": {

@@ -139,10 +139,10 @@ def mean_ci95(values: Sequence[float]) -> tuple[float, float, float]:
 def learning_curves(df: pd.DataFrame, value: str = "eval_return", by: Sequence[str] = ("env", "label")) -> pd.DataFrame:
     """Mean and 95% interval over seeds of ``value`` per step: columns ``by + [step, mean, low, high, n_seeds]``."""
     rows = []
-    for keys, g in df.groupby(list(by) + ["step"], sort=True):
+    for keys, g in (df.groupby(list(by) + ["step"], sort=True) if len(df) else []):
         m, lo, hi = mean_ci95(g[value].tolist())
         rows.append({**dict(zip(list(by) + ["step"], keys)), "mean": m, "low": lo, "high": hi, "n_seeds": g["seed"].nunique()})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=[*by, "step", "mean", "low", "high", "n_seeds"])  # the columns even with no run
 
 
 def final_performance(df: pd.DataFrame, value: str = "eval_return", last: int = 1, by: Sequence[str] = ("env", "label")) -> pd.DataFrame:

@@ -52,7 +52,13 @@ NOT_MEASURED = "not yet measured"
 
 def _missing(names: Sequence[str]) -> dict:
     """A check that cannot be made: ``missing`` names what has no stored run."""
-    return {"ours": f"no stored run of {', '.join(names)}", "verdict": NOT_MEASURED, "missing": list(names)}
+    return {"ours": f"no stored run of {', '.join(names)}", "verdict": NOT_MEASURED, "missing": list(names), "parts": []}
+
+
+def _part(setting: str, comparison: str, d: float, lo: float, hi: float, holds: bool, budget: str) -> dict:
+    """One measured comparison of a claim, for the compact verdict table (:func:`verdict_table`)."""
+    return {"setting": setting, "comparison": comparison, "effect": d, "low": lo, "high": hi, "holds": holds,
+            "budget": budget}
 
 
 def _compare(df: pd.DataFrame, env: str, a: str, b: str, last: int, holds) -> dict:
@@ -63,8 +69,10 @@ def _compare(df: pd.DataFrame, env: str, a: str, b: str, last: int, holds) -> di
         return _missing([n for n, x in ((a, xa), (b, xb)) if x is None])
     d, lo, hi = difference_ci(xa, xb)
     steps = int(df[(df["env"] == env) & (df["label"] == a)]["step"].max())
+    ok = bool(holds(lo, hi))
     return {"ours": f"{a} {_fmt(xa)} vs {b} {_fmt(xb)}; difference {d:.2f} [{lo:.2f}, {hi:.2f}] ({len(xa)}/{len(xb)} seeds, {steps:,} steps)",
-            "verdict": "reproduced" if holds(lo, hi) else "not reproduced", "missing": []}
+            "verdict": "reproduced" if ok else "not reproduced", "missing": [],
+            "parts": [_part(env, f"{a} minus {b}", d, lo, hi, ok, f"{steps:,} steps, {len(xa)}/{len(xb)} seeds")]}
 
 
 def beats(df: pd.DataFrame, env: str, a: str, b: str, last: int = 3) -> dict:
@@ -97,7 +105,8 @@ def combine(rows: Sequence[dict]) -> dict:
     missing = list(dict.fromkeys(m for r in rows if r["verdict"] == NOT_MEASURED for m in r.get("missing", [])))
     if missing:
         lines.append("no stored run for: " + ", ".join(missing))
-    return {"ours": "<br>".join(lines), "verdict": verdict, "missing": missing}
+    return {"ours": "<br>".join(lines), "verdict": verdict, "missing": missing,
+            "parts": [p for r in rows for p in r.get("parts", [])]}
 
 
 FIG3_ENVS = ("PP-N2-v0", "PP-N3-v0", "PP-N4-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")
@@ -112,12 +121,41 @@ def _per_env(check, df, envs, a, b, last):
 def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> pd.DataFrame:
     """One row per claim of the book's reproduction page, numbered as there:
     ``#``, ``claim``, ``paper`` (where it is shown), ``ours``, ``verdict``."""
+    return pd.DataFrame(claim_checks(df, attention, last)).drop(columns=["missing", "parts"])
+
+
+def verdict_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> pd.DataFrame:
+    """The compact view of :func:`reproduction_table`: one row per measured comparison of a claim
+    (``#``, ``claim``, ``verdict`` of the whole claim, ``setting``, ``comparison``, ``effect`` with
+    its 95% Welch interval and whether this part holds, ``budget``), claims with no measured part
+    and the qualitative ones left out (:func:`unmeasured_claims` lists them)."""
+    rows = []
+    for c in claim_checks(df, attention, last):
+        for p in c["parts"]:
+            ci = f" [{p['low']:.2f}, {p['high']:.2f}]" if not math.isnan(p["low"]) else ""
+            rows.append({"#": c["#"], "claim": c["claim"], "verdict": c["verdict"], "setting": p["setting"],
+                         "comparison": p["comparison"],
+                         "effect": f"{p['effect']:+.2f}{ci} ({'holds' if p['holds'] else 'does not hold'})",
+                         "budget": p["budget"]})
+    return pd.DataFrame(rows, columns=["#", "claim", "verdict", "setting", "comparison", "effect", "budget"])
+
+
+def unmeasured_claims(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> dict[str, list[int]]:
+    """The claims :func:`verdict_table` leaves out: ``{"not yet measured": [#...], "qualitative": [#...]}``."""
+    checks = claim_checks(df, attention, last)
+    return {"not yet measured": [c["#"] for c in checks if c["verdict"] == NOT_MEASURED],
+            "qualitative": [c["#"] for c in checks if c["verdict"] == QUALITATIVE]}
+
+
+def claim_checks(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> list[dict]:
+    """Every claim's check: ``#``, ``claim``, ``paper``, ``ours``, ``verdict``, ``missing`` (what has no
+    stored run) and ``parts`` (the measured comparisons, for :func:`verdict_table`)."""
     envs = FIG3_ENVS
     not_n4 = tuple(e for e in envs if e != "PP-N4-v0")
     rows = []
 
     def add(claim, paper, result):
-        rows.append({"#": len(rows) + 1, "claim": claim, "paper": paper, **result})
+        rows.append({"#": len(rows) + 1, "claim": claim, "paper": paper, "missing": [], "parts": [], **result})
 
     add("Comm-OA performs like MADDPG on every task", "Fig. 3 (a)-(f)", _per_env(similar, df, envs, "Comm-OA", "MADDPG", last))
     for scheme in ("DIAL", "TarMAC", "ATOC"):
@@ -145,12 +183,12 @@ def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, 
     for name, top in (("Fully observable PP (N=3)", ("k", "k+4")), ("Partially observable PP (N=3)", ("k", "k+1"))):
         claim = f"{name}: the largest average attention weights are on steps {top[0]} and {top[1]}"
         if attention is not None and name in attention.index:
-            add(claim, "Table 1", largest_weights(attention.loc[name], top))
+            add(claim, "Table 1", largest_weights(attention.loc[name].rename(name), top))
         else:
             add(claim, "Table 1", _missing([f"IS on {name}"]))
     for e in ("PP-N2-v0", "PP-N3-v0"):
         add(f"IS outperforms MADDPG-p on {e}", "Fig. 6", beats(df, e, "IS", "MADDPG-p", last))
-    return pd.DataFrame(rows).drop(columns="missing")
+    return rows
 
 
 #: How much the two largest average attention weights must exceed every other one before they
@@ -165,9 +203,12 @@ def largest_weights(w: pd.Series, top: Sequence[str], margin: float = WEIGHT_MAR
     ours = " ".join(f"{c}={w[c]:.3f}" for c in w.index)
     others = [c for c in w.index if c not in top]
     ahead = min(w[c] for c in top) - max(w[c] for c in others)
+    part = _part(str(w.name) if w.name is not None else "", f"smallest of {', '.join(top)} minus the largest other step",
+                 float(ahead), math.nan, math.nan, bool(ahead >= margin and w.max() - w.min() >= margin),
+                 "averaged attention weights")
     if w.max() - w.min() < margin:
-        return {"ours": ours + f" (uniform to within {margin})", "verdict": "not reproduced"}
-    return {"ours": ours, "verdict": "reproduced" if ahead >= margin else "not reproduced"}
+        return {"ours": ours + f" (uniform to within {margin})", "verdict": "not reproduced", "parts": [part]}
+    return {"ours": ours, "verdict": "reproduced" if ahead >= margin else "not reproduced", "parts": [part]}
 
 
 def _slower(df: pd.DataFrame, env: str, slow: str, fast: Sequence[str]) -> dict:
@@ -187,8 +228,11 @@ def _slower(df: pd.DataFrame, env: str, slow: str, fast: Sequence[str]) -> dict:
             parts.append(_missing([slow if xs is None else f]))
             continue
         d, lo, hi = difference_ci(xf, xs)
+        half = int(df[(df["env"] == env) & (df["label"] == slow)]["step"].max()) // 2
         parts.append({"ours": f"{f} minus {slow} over the first half: {d:.2f} [{lo:.2f}, {hi:.2f}]",
-                      "verdict": "reproduced" if lo > 0 else "not reproduced", "missing": []})
+                      "verdict": "reproduced" if lo > 0 else "not reproduced", "missing": [],
+                      "parts": [_part(env, f"{f} minus {slow}, first half of the evaluations", d, lo, hi, bool(lo > 0),
+                                      f"first {half:,} steps, {len(xf)}/{len(xs)} seeds")]})
     return combine(parts)
 
 

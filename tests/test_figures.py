@@ -50,3 +50,15 @@ def test_plot_diagnostics_draws_one_line_per_run_and_leaves_missing_columns_empt
     assert len(ret.lines) == 2 and len(q.lines) == 2
     assert len(sat.lines) == 1  # run b stored no saturation
     assert list(ret.lines[0].get_ydata()) == [2.0, 3.0]  # the mean over seeds per step
+
+
+def test_no_stored_run_at_all_gives_empty_curves_and_six_empty_panels():
+    from is_core.experiments import learning_curves
+
+    c = learning_curves(pd.DataFrame())
+    assert c.empty and list(c.columns) == ["env", "label", "step", "mean", "low", "high", "n_seeds"]
+    envs = ["PP-N2-v0", "PP-N3-v0", "PP-N4-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0"]
+    fig = plot_learning_curves(c, envs, references={e: {"random": 0.0} for e in envs}, ncols=3)
+    assert len(fig.axes) == 6 and [a.get_title() for a in fig.axes] == envs  # the paper's 2 x 3 layout
+    assert all(any(t.get_text() == "no stored run" for t in a.texts) for a in fig.axes)
+    plt.close(fig)

@@ -128,3 +128,27 @@ def test_beyond_paper_rows_judge_each_is_run_by_its_interval():
     assert "drop 5.80 [0.40, 11.10]" in t.loc[0, "ours"] and "shuffled" not in t.loc[0, "ours"]
     assert "DIAL" not in t.loc[1, "ours"]
     assert beyond_paper_table(pd.DataFrame()).empty
+
+
+def test_verdict_table_has_one_row_per_measured_comparison_with_its_effect():
+    from is_core.report import difference_ci, unmeasured_claims, verdict_table
+
+    df = runs({"IS": [10.0, 10.5, 11.0], "MADDPG": [2.0, 2.5, 3.0], "MADDPG-p": [1.0, 1.5, 2.0],
+               "Comm-OA": [2.2, 2.4, 2.9]})
+    v = verdict_table(df)
+    assert list(v.columns) == ["#", "claim", "verdict", "setting", "comparison", "effect", "budget"]
+    # measured on PP-N2 only: claim 1 (Comm-OA vs MADDPG), claim 6 (IS vs the two baselines with runs), claim 21
+    assert v["#"].tolist() == [1, 6, 6, 21]
+    assert set(v["setting"]) == {"PP-N2-v0"}
+    row = v[v["#"] == 21].iloc[0]
+    d, lo, hi = difference_ci(final_per_seed(df, "PP-N2-v0", "IS"), final_per_seed(df, "PP-N2-v0", "MADDPG-p"))
+    assert row["comparison"] == "IS minus MADDPG-p" and row["verdict"] == "reproduced"
+    assert row["effect"] == f"{d:+.2f} [{lo:.2f}, {hi:.2f}] (holds)"
+    assert row["budget"] == "4,000 steps, 3/3 seeds"
+    # claim 6 is only partly measured (DIAL, TarMAC, ATOC have no run): its parts hold, the claim is not reproduced yet
+    assert set(v[v["#"] == 6]["verdict"]) == {"partly measured: some reproduced"}
+    assert v[v["#"] == 1]["effect"].iloc[0].endswith("(does not hold)") is False  # Comm-OA ~ MADDPG: the interval holds 0
+    left = unmeasured_claims(df)
+    assert left["qualitative"] == [12, 13]
+    assert 2 in left["not yet measured"] and 6 not in left["not yet measured"] and 21 not in left["not yet measured"]
+    assert sorted(left["not yet measured"] + left["qualitative"] + sorted(set(v["#"]))) == list(range(1, 23))

@@ -194,6 +194,19 @@ def test_cli_list_and_dry_run(tmp_path, capsys):
     assert capsys.readouterr().out.count("missing") == 1
 
 
+def test_cli_profile_choices_are_the_sweep_profiles(capsys):
+    from is_core.__main__ import main
+    from is_core.sweep import PROFILES
+
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])
+    out = capsys.readouterr().out
+    assert "{" + ",".join(PROFILES) + "}" in out and "short" in PROFILES  # every profile, from the one table
+    with pytest.raises(SystemExit):
+        main(["sweep", "fig3-pp-n2", "--profile", "nope"])
+    assert "invalid choice: 'nope'" in capsys.readouterr().err
+
+
 def test_ray_backend_runs_a_real_sweep_on_a_local_instance(tmp_path):
     """Two jobs on a local Ray instance (``ray.init(num_cpus=2)``), one partial (resumed) and one
     missing, plus one with a damaged checkpoint: the two train to the metrics of uninterrupted local
