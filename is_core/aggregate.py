@@ -21,7 +21,6 @@ from contextlib import contextmanager
 import numpy as np
 import pandas as pd
 
-from .report import final_per_seed
 
 #: bootstrap replications of the intervals (rliable's default is 50,000; 2,000 keep the
 #: interval ends stable to about 0.01 on these score ranges and the notebook fast)
@@ -30,11 +29,13 @@ REPS = 2000
 BOOTSTRAP_SEED = 0
 
 
-def normalised(x: np.ndarray | float, random: float, heuristic: float) -> np.ndarray:
+def normalised(x, random: float, heuristic: float):
     """``(x - random) / (heuristic - random)``: random actions score 0, the scripted heuristic 1."""
     span = heuristic - random
     if span == 0:
         raise ValueError(f"random and heuristic references are equal ({random}); the score cannot be normalised")
+    if isinstance(x, pd.Series):
+        return (x.astype(float) - random) / span
     return (np.asarray(x, dtype=float) - random) / span
 
 
@@ -44,28 +45,38 @@ def common_settings(df: pd.DataFrame, labels: Sequence[str]) -> list[str]:
     return [e for e in envs if all(((df["env"] == e) & (df["label"] == lab)).any() for lab in labels)]
 
 
+def _final_by_seed(df: pd.DataFrame, env: str, label: str, last: int) -> pd.Series | None:
+    """Per seed (the index), the final performance of :func:`is_core.report.final_per_seed`."""
+    g = df[(df["env"] == env) & (df["label"] == label)]
+    if g.empty:
+        return None
+    steps = sorted(g["step"].unique())[-last:]
+    return g[g["step"].isin(steps)].groupby("seed")["eval_return"].mean()
+
+
 def score_matrices(df: pd.DataFrame, labels: Sequence[str], references: Mapping[str, Mapping[str, float]],
                    envs: Sequence[str] | None = None, last: int = 3) -> tuple[dict[str, np.ndarray], list[str]]:
     """``{label: scores}`` with ``scores[run, setting]`` the normalised final performance, the
     shape rliable takes (``num_runs x num_tasks``), over ``envs`` (default: the common settings).
 
-    Every label must have the same number of seeds on each setting (rliable stacks runs into one
-    matrix); a label with a different count is an error that names it."""
+    rliable stacks a label's runs into one matrix, so a label's rows are the seeds it has on every
+    one of ``envs`` (a setting stored with fewer seeds, such as a 3-seed confirmation run beside
+    5-seed runs, narrows that label to the seeds they share); no shared seed is an error."""
     envs = list(envs) if envs is not None else common_settings(df, labels)
     scores: dict[str, np.ndarray] = {}
     for lab in labels:
         cols = []
         for e in envs:
-            x = final_per_seed(df, e, lab, last)
+            x = _final_by_seed(df, e, lab, last)
             if x is None:
                 raise ValueError(f"no stored run of {lab} on {e}; the settings of an aggregate must be common to all labels")
             if e not in references or not {"random", "heuristic"} <= set(references[e]):
                 raise ValueError(f"no random/heuristic references for {e}")
             cols.append(normalised(x, references[e]["random"], references[e]["heuristic"]))
-        counts = {len(c) for c in cols}
-        if len(counts) > 1:
-            raise ValueError(f"{lab} has different seed counts over {envs}: {[len(c) for c in cols]}")
-        scores[lab] = np.stack(cols, axis=1) if cols else np.zeros((0, 0))
+        shared = sorted(set.intersection(*(set(c.index) for c in cols))) if cols else []
+        if cols and not shared:
+            raise ValueError(f"{lab} has no seed in common over {envs}")
+        scores[lab] = np.stack([c.loc[shared].to_numpy() for c in cols], axis=1) if cols else np.zeros((0, 0))
     return scores, envs
 
 

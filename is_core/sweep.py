@@ -274,21 +274,42 @@ def continue_from_shorter(job: Job) -> Path | None:
 
 # ----------------------------------------------------------------------------- estimates
 def measured_rate(job: Job, results: str | Path) -> float | None:
-    """Environment steps per second over all seeds (``env_steps_per_s``) of the stored runs of the
-    same scheme and recipe below ``results`` (median), or of the same scheme; ``None`` if none."""
+    """Environment steps per second over all seeds of the finished runs below ``results`` that
+    are most like ``job`` (:func:`pick_rate`); ``None`` if there is none."""
+    from .config import recipe_name
     from .runs import load_all_metrics
 
-    df = load_all_metrics(resolve_results(results), complete_only=False)
+    df = load_all_metrics(resolve_results(results), complete_only=True)
+    return pick_rate(df, job.config.scheme, recipe_name(job.config), job.config.env)
+
+
+def run_rates(df) -> "pd.DataFrame":
+    """One row per run of ``df`` (metrics of :func:`is_core.runs.load_all_metrics`): ``scheme``,
+    ``recipe``, ``env`` and ``rate``, the environment steps over all seeds per second of the
+    whole run (last step x seeds / total wall time). The whole run, not the logged per-interval
+    rate: the random warm-up without updates runs several times faster than the rest."""
+    import pandas as pd
+
+    rows = [{"scheme": g["scheme"].iloc[0], "recipe": g["recipe"].iloc[0], "env": g["env"].iloc[0],
+             "rate": g["step"].max() * g["seed"].nunique() / g["wall_time_s"].max()}
+            for _, g in df.groupby("run") if g["wall_time_s"].max() > 0]
+    return pd.DataFrame(rows, columns=["scheme", "recipe", "env", "rate"])
+
+
+def pick_rate(df, scheme: str, recipe: str, env: str) -> float | None:
+    """The median whole-run rate (:func:`run_rates`) of the first non-empty pool of finished runs of
+    ``scheme``: same recipe and environment, then same environment (any recipe), then same recipe,
+    then any. The environment comes before the recipe: the agent count changes the cost of a step
+    more than the recipe does."""
     if df.empty:
         return None
-    same = df[df["scheme"] == job.config.scheme]
-    from .config import recipe_name
-
-    recipe = same[same["recipe"] == recipe_name(job.config)]
-    for pool in (recipe, same):
-        rates = pool["env_steps_per_s"].dropna()
-        if len(rates):
-            return float(rates.median())
+    r = run_rates(df)
+    same = r[r["scheme"] == scheme]
+    pools = (same[(same["recipe"] == recipe) & (same["env"] == env)], same[same["env"] == env],
+             same[same["recipe"] == recipe], same)
+    for pool in pools:
+        if len(pool):
+            return float(pool["rate"].median())
     return None
 
 

@@ -37,12 +37,15 @@ def test_score_matrices_are_runs_by_common_settings():
     np.testing.assert_allclose(scores["MADDPG"], [[0.0, 0.0], [0.0, 0.0], [0.5, 0.0]])
 
 
-def test_score_matrices_refuse_unequal_seed_counts_and_missing_references():
-    df = _runs({("A-v0", "IS"): [7, 12, 2], ("B-v0", "IS"): [-5, -10]})
-    with pytest.raises(ValueError, match="different seed counts"):
-        aggregate.score_matrices(df, ["IS"], REFS)
+def test_score_matrices_keep_the_seeds_a_label_has_on_every_setting_and_refuse_missing_references():
+    df = _runs({("A-v0", "IS"): [7, 12, 2], ("B-v0", "IS"): [-5, -10]})  # B stored with seeds 0-1 only
+    scores, _ = aggregate.score_matrices(df, ["IS"], REFS)
+    np.testing.assert_allclose(scores["IS"], [[0.5, 1.0], [1.0, 0.0]])  # seed 2 of A is left out
     with pytest.raises(ValueError, match="references"):
         aggregate.score_matrices(_runs({("Z-v0", "IS"): [1, 2]}), ["IS"], REFS)
+    disjoint = pd.concat([_runs({("A-v0", "IS"): [7]}), _runs({("B-v0", "IS"): [-5, -6]}).query("seed == 1")])
+    with pytest.raises(ValueError, match="no seed in common"):
+        aggregate.score_matrices(disjoint, ["IS"], REFS)
 
 
 def test_iqm_is_the_quarter_trimmed_mean_with_an_interval_around_it():

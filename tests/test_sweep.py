@@ -249,3 +249,23 @@ def test_a_longer_job_continues_a_finished_shorter_run_to_the_metrics_of_a_fresh
     # a shorter run that differs in anything else is not continued
     other = _job(tmp_path / "root", "other_sigma", exploration_sigma=0.3)
     assert sweep.continue_from_shorter(other) is None
+
+
+def test_the_estimate_rate_prefers_runs_of_the_same_environment():
+    from is_core.sweep import pick_rate
+
+    def run(name, scheme, recipe, env, rate):
+        # two seeds, 1,000 then 2,000 steps; the warm-up interval is fast, the whole run's rate is what counts
+        return pd.DataFrame({"run": name, "scheme": scheme, "recipe": recipe, "env": env, "seed": [0, 1, 0, 1],
+                             "step": [1000, 1000, 2000, 2000], "env_steps_per_s": 10_000.0,
+                             "wall_time_s": [1.0, 1.0, 4000 / rate, 4000 / rate]})
+
+    df = pd.concat([run("a", "is", "short", "PP-N2-v0", 150.0), run("b", "is", "short", "PP-N2-v0", 170.0),
+                    run("c", "is", "", "PP-N3-v0", 90.0), run("d", "is", "", "PP-N3-v0", 110.0),
+                    run("e", "maddpg", "short", "PP-N3-v0", 400.0)])
+    assert pick_rate(df, "is", "short", "PP-N2-v0") == pytest.approx(160.0)  # same recipe and environment
+    assert pick_rate(df, "is", "short", "PP-N3-v0") == pytest.approx(100.0)  # same environment, another recipe
+    assert pick_rate(df, "is", "short", "CN-N3-v0") == pytest.approx(160.0)  # same recipe
+    assert pick_rate(df, "is", "book", "CN-N3-v0") == pytest.approx(130.0)  # any run of the scheme
+    assert pick_rate(df, "dial", "short", "PP-N2-v0") is None
+    assert pick_rate(df.iloc[:0], "is", "short", "PP-N2-v0") is None
