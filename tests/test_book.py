@@ -144,6 +144,12 @@ def test_reproduction_table_lists_every_claim(book):
     assert computed.count("<tr") >= 23, "the computed table needs a header and one row per claim"
     # every claim gets a verdict, measured or not
     assert sum(computed.count(v) for v in ("not yet measured", "reproduced", "qualitative")) >= 22
+    # the page opens with the compact verdicts, the six Fig. 3 panels and the aggregate view; the details are collapsed
+    heads = [computed.find(h) for h in ("<h2>Verdicts", "<h2>Fig. 3 at a glance", "<h2>The aggregate view", "<h2>Details")]
+    assert -1 not in heads and heads == sorted(heads), heads
+    assert "<th>effect</th>" in computed and "<th>budget</th>" in computed
+    assert "<th>iqm</th>" in computed and "<th>probability</th>" in computed
+    assert "hide-output" in computed  # the per-claim tables sit behind a toggle
 
 
 def test_equations_are_numbered_and_name_their_code(book):
