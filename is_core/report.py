@@ -1,14 +1,18 @@
 """The reproduction report: one row per claim of the paper's sections 5.2-5.3 and appendix C.
 
-Each claim is checked on the stored runs: the final performance of a variant is, per seed,
-the mean evaluation return over the last ``last`` evaluations; a comparison "A beats B" is
-*reproduced* when the 95% Student-t interval of the per-seed difference of means (Welch) lies
-above zero, *not reproduced* when it does not, and *not yet measured* when a run is missing.
+Each claim is checked on the stored runs: the final performance of a variant is, per seed, the
+mean evaluation return over the last ``last`` evaluations, and every comparison reads the 95%
+Welch interval of the difference of the means over seeds (``scipy.stats``). "A beats B" is
+*reproduced* when the interval lies above zero, *not reproduced* when it lies below zero (B is
+better), and *inconclusive* when it contains zero. "A performs like B" is *reproduced* when the
+interval lies within the equivalence margin (:data:`SIMILAR_MARGIN` of the setting's span from
+random actions to the scripted heuristic), *not reproduced* when it excludes zero, and
+*inconclusive* otherwise. A check whose run is missing is *not yet measured*.
 """
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -48,6 +52,36 @@ def _fmt(x: np.ndarray) -> str:
 
 
 NOT_MEASURED = "not yet measured"
+INCONCLUSIVE = "inconclusive"
+#: "A performs like B" needs the whole interval of the difference within this share of the setting's
+#: span from random actions to the scripted heuristic (PP N=2: 0.1 x 77.1 = 7.7 captures per episode)
+SIMILAR_MARGIN = 0.1
+
+
+def margin_of(env: str, references: Mapping[str, Mapping[str, float]] | None) -> float | None:
+    """The equivalence margin of ``env``: :data:`SIMILAR_MARGIN` of |heuristic - random|; ``None`` without references."""
+    if not references or env not in references:
+        return None
+    return SIMILAR_MARGIN * abs(references[env]["heuristic"] - references[env]["random"])
+
+
+def order_verdict(lo: float, hi: float) -> str:
+    """The verdict of "A beats B" from the 95% interval of A - B."""
+    if lo > 0:
+        return "reproduced"
+    if hi < 0:
+        return "not reproduced"
+    return INCONCLUSIVE
+
+
+def similar_verdict(lo: float, hi: float, margin: float | None) -> str:
+    """The verdict of "A performs like B" from the 95% interval of A - B and the equivalence margin
+    (``None``: unknown, so an interval that contains zero stays inconclusive)."""
+    if lo > 0 or hi < 0:
+        return "not reproduced"
+    if margin is not None and -margin <= lo and hi <= margin:
+        return "reproduced"
+    return INCONCLUSIVE
 
 
 def _missing(names: Sequence[str]) -> dict:
@@ -55,9 +89,9 @@ def _missing(names: Sequence[str]) -> dict:
     return {"ours": f"no stored run of {', '.join(names)}", "verdict": NOT_MEASURED, "missing": list(names), "parts": []}
 
 
-def _part(setting: str, comparison: str, d: float, lo: float, hi: float, holds: bool, budget: str) -> dict:
+def _part(setting: str, comparison: str, d: float, lo: float, hi: float, verdict: str, budget: str) -> dict:
     """One measured comparison of a claim, for the compact verdict table (:func:`verdict_table`)."""
-    return {"setting": setting, "comparison": comparison, "effect": d, "low": lo, "high": hi, "holds": holds,
+    return {"setting": setting, "comparison": comparison, "effect": d, "low": lo, "high": hi, "verdict": verdict,
             "budget": budget}
 
 
@@ -69,20 +103,21 @@ def _compare(df: pd.DataFrame, env: str, a: str, b: str, last: int, holds) -> di
         return _missing([n for n, x in ((a, xa), (b, xb)) if x is None])
     d, lo, hi = difference_ci(xa, xb)
     steps = int(df[(df["env"] == env) & (df["label"] == a)]["step"].max())
-    ok = bool(holds(lo, hi))
+    verdict = holds(lo, hi)
     return {"ours": f"{a} {_fmt(xa)} vs {b} {_fmt(xb)}; difference {d:.2f} [{lo:.2f}, {hi:.2f}] ({len(xa)}/{len(xb)} seeds, {steps:,} steps)",
-            "verdict": "reproduced" if ok else "not reproduced", "missing": [],
-            "parts": [_part(env, f"{a} minus {b}", d, lo, hi, ok, f"{steps:,} steps, {len(xa)}/{len(xb)} seeds")]}
+            "verdict": verdict, "missing": [],
+            "parts": [_part(env, f"{a} minus {b}", d, lo, hi, verdict, f"{steps:,} steps, {len(xa)}/{len(xb)} seeds")]}
 
 
 def beats(df: pd.DataFrame, env: str, a: str, b: str, last: int = 3) -> dict:
-    """Does ``a`` beat ``b`` on ``env``? Reproduced when the 95% interval of the difference lies above zero."""
-    return _compare(df, env, a, b, last, lambda lo, hi: lo > 0)
+    """Does ``a`` beat ``b`` on ``env``? :func:`order_verdict` of the 95% interval of the difference."""
+    return _compare(df, env, a, b, last, order_verdict)
 
 
-def similar(df: pd.DataFrame, env: str, a: str, b: str, last: int = 3) -> dict:
-    """``a`` performs like ``b``: the 95% interval of the difference contains zero."""
-    return _compare(df, env, a, b, last, lambda lo, hi: lo <= 0 <= hi)
+def similar(df: pd.DataFrame, env: str, a: str, b: str, last: int = 3, margin: float | None = None) -> dict:
+    """``a`` performs like ``b`` on ``env``: :func:`similar_verdict` of the 95% interval of the
+    difference with the equivalence ``margin`` (in returns)."""
+    return _compare(df, env, a, b, last, lambda lo, hi: similar_verdict(lo, hi, margin))
 
 
 def _labelled(prefix: str, result: dict) -> dict:
@@ -98,9 +133,12 @@ def combine(rows: Sequence[dict]) -> dict:
     if NOT_MEASURED in verdicts:
         verdict = NOT_MEASURED if all(v == NOT_MEASURED for v in verdicts) else "partly measured: " + (
             "none reproduced" if "reproduced" not in verdicts else "some reproduced")
-    else:
-        verdict = "reproduced" if all(v == "reproduced" for v in verdicts) else (
-            "not reproduced" if "reproduced" not in verdicts else "partly reproduced")
+    elif all(v == "reproduced" for v in verdicts):
+        verdict = "reproduced"
+    elif "not reproduced" in verdicts:  # some part is contradicted by its interval
+        verdict = "partly reproduced" if "reproduced" in verdicts else "not reproduced"
+    else:  # no part contradicted, some undecided
+        verdict = INCONCLUSIVE
     lines = [r["ours"] for r in rows if r["verdict"] != NOT_MEASURED]
     missing = list(dict.fromkeys(m for r in rows if r["verdict"] == NOT_MEASURED for m in r.get("missing", [])))
     if missing:
@@ -118,38 +156,45 @@ def _per_env(check, df, envs, a, b, last):
     return combine([_labelled(e, check(df, e, a, b, last)) for e in envs])
 
 
-def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> pd.DataFrame:
+def reproduction_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3,
+                       references: Mapping[str, Mapping[str, float]] | None = None) -> pd.DataFrame:
     """One row per claim of the book's reproduction page, numbered as there:
     ``#``, ``claim``, ``paper`` (where it is shown), ``ours``, ``verdict``."""
-    return pd.DataFrame(claim_checks(df, attention, last)).drop(columns=["missing", "parts"])
+    return pd.DataFrame(claim_checks(df, attention, last, references)).drop(columns=["missing", "parts"])
 
 
-def verdict_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> pd.DataFrame:
+def verdict_table(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3,
+                  references: Mapping[str, Mapping[str, float]] | None = None) -> pd.DataFrame:
     """The compact view of :func:`reproduction_table`: one row per measured comparison of a claim
     (``#``, ``claim``, ``verdict`` of the whole claim, ``setting``, ``comparison``, ``effect`` with
-    its 95% Welch interval and whether this part holds, ``budget``), claims with no measured part
+    its 95% Welch interval and this part's own verdict, ``budget``), claims with no measured part
     and the qualitative ones left out (:func:`unmeasured_claims` lists them)."""
     rows = []
-    for c in claim_checks(df, attention, last):
+    for c in claim_checks(df, attention, last, references):
         for p in c["parts"]:
             ci = f" [{p['low']:.2f}, {p['high']:.2f}]" if not math.isnan(p["low"]) else ""
             rows.append({"#": c["#"], "claim": c["claim"], "verdict": c["verdict"], "setting": p["setting"],
                          "comparison": p["comparison"],
-                         "effect": f"{p['effect']:+.2f}{ci} ({'holds' if p['holds'] else 'does not hold'})",
+                         "effect": f"{p['effect']:+.2f}{ci} ({p['verdict']})",
                          "budget": p["budget"]})
     return pd.DataFrame(rows, columns=["#", "claim", "verdict", "setting", "comparison", "effect", "budget"])
 
 
-def unmeasured_claims(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> dict[str, list[int]]:
+def unmeasured_claims(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3,
+                      references: Mapping[str, Mapping[str, float]] | None = None) -> dict[str, list[int]]:
     """The claims :func:`verdict_table` leaves out: ``{"not yet measured": [#...], "qualitative": [#...]}``."""
-    checks = claim_checks(df, attention, last)
+    checks = claim_checks(df, attention, last, references)
     return {"not yet measured": [c["#"] for c in checks if c["verdict"] == NOT_MEASURED],
             "qualitative": [c["#"] for c in checks if c["verdict"] == QUALITATIVE]}
 
 
-def claim_checks(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3) -> list[dict]:
+def claim_checks(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: int = 3,
+                 references: Mapping[str, Mapping[str, float]] | None = None) -> list[dict]:
     """Every claim's check: ``#``, ``claim``, ``paper``, ``ours``, ``verdict``, ``missing`` (what has no
-    stored run) and ``parts`` (the measured comparisons, for :func:`verdict_table`)."""
+    stored run) and ``parts`` (the measured comparisons, for :func:`verdict_table`). ``references``
+    (``{env: {"random": r, "heuristic": h}}``) sets the equivalence margin of the "performs like"
+    claims, :data:`SIMILAR_MARGIN` x (h - r); without them those claims can only be inconclusive
+    or not reproduced."""
     envs = FIG3_ENVS
     not_n4 = tuple(e for e in envs if e != "PP-N4-v0")
     rows = []
@@ -157,12 +202,15 @@ def claim_checks(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: 
     def add(claim, paper, result):
         rows.append({"#": len(rows) + 1, "claim": claim, "paper": paper, "missing": [], "parts": [], **result})
 
-    add("Comm-OA performs like MADDPG on every task", "Fig. 3 (a)-(f)", _per_env(similar, df, envs, "Comm-OA", "MADDPG", last))
+    def like(d, e, a, b, n):  # "a performs like b" on e, with e's equivalence margin
+        return similar(d, e, a, b, n, margin_of(e, references))
+
+    add("Comm-OA performs like MADDPG on every task", "Fig. 3 (a)-(f)", _per_env(like, df, envs, "Comm-OA", "MADDPG", last))
     for scheme in ("DIAL", "TarMAC", "ATOC"):
         add(f"{scheme} outperforms MADDPG on every task except PP N=4", "Fig. 3 (a), (b), (d)-(f)",
             _per_env(beats, df, not_n4, scheme, "MADDPG", last))
     add("On PP N=4, DIAL, TarMAC and ATOC gain nothing over MADDPG", "Fig. 3 (c)",
-        combine([_labelled(a, similar(df, "PP-N4-v0", a, "MADDPG", last)) for a in ("DIAL", "TarMAC", "ATOC")]))
+        combine([_labelled(a, like(df, "PP-N4-v0", a, "MADDPG", last)) for a in ("DIAL", "TarMAC", "ATOC")]))
     for e in envs:
         add(f"IS outperforms every other scheme on {e}", "Fig. 3", combine([beats(df, e, "IS", b, last) for b in BASELINES]))
     add("The imagined trajectories are plans that change when messages arrive", "Fig. 5",
@@ -177,7 +225,7 @@ def claim_checks(df: pd.DataFrame, attention: pd.DataFrame | None = None, last: 
     add("IS with attention outperforms IS with averaged steps", "Fig. 4 (a), (b)",
         _per_env(beats, df, fig4, "IS", "IS (no attention)", last))
     add("On PP N=4, IS without attention trains faster than MADDPG but ends at a similar return", "Fig. 4 (a)",
-        combine([_slower(df, "PP-N4-v0", "MADDPG", ("IS (no attention)",)), similar(df, "PP-N4-v0", "IS (no attention)", "MADDPG", last)]))
+        combine([_slower(df, "PP-N4-v0", "MADDPG", ("IS (no attention)",)), like(df, "PP-N4-v0", "IS (no attention)", "MADDPG", last)]))
     add("On TJ N=3, IS without attention improves training speed and final return over MADDPG", "Fig. 4 (b)",
         combine([_slower(df, "TJ-N3-v0", "MADDPG", ("IS (no attention)",)), beats(df, "TJ-N3-v0", "IS (no attention)", "MADDPG", last)]))
     for name, top in (("Fully observable PP (N=3)", ("k", "k+4")), ("Partially observable PP (N=3)", ("k", "k+1"))):
@@ -203,12 +251,12 @@ def largest_weights(w: pd.Series, top: Sequence[str], margin: float = WEIGHT_MAR
     ours = " ".join(f"{c}={w[c]:.3f}" for c in w.index)
     others = [c for c in w.index if c not in top]
     ahead = min(w[c] for c in top) - max(w[c] for c in others)
+    verdict = "reproduced" if ahead >= margin and w.max() - w.min() >= margin else "not reproduced"
     part = _part(str(w.name) if w.name is not None else "", f"smallest of {', '.join(top)} minus the largest other step",
-                 float(ahead), math.nan, math.nan, bool(ahead >= margin and w.max() - w.min() >= margin),
-                 "averaged attention weights")
+                 float(ahead), math.nan, math.nan, verdict, "averaged attention weights")
     if w.max() - w.min() < margin:
-        return {"ours": ours + f" (uniform to within {margin})", "verdict": "not reproduced", "parts": [part]}
-    return {"ours": ours, "verdict": "reproduced" if ahead >= margin else "not reproduced", "parts": [part]}
+        return {"ours": ours + f" (uniform to within {margin})", "verdict": verdict, "parts": [part]}
+    return {"ours": ours, "verdict": verdict, "parts": [part]}
 
 
 def _slower(df: pd.DataFrame, env: str, slow: str, fast: Sequence[str]) -> dict:
@@ -230,8 +278,8 @@ def _slower(df: pd.DataFrame, env: str, slow: str, fast: Sequence[str]) -> dict:
         d, lo, hi = difference_ci(xf, xs)
         half = int(df[(df["env"] == env) & (df["label"] == slow)]["step"].max()) // 2
         parts.append({"ours": f"{f} minus {slow} over the first half: {d:.2f} [{lo:.2f}, {hi:.2f}]",
-                      "verdict": "reproduced" if lo > 0 else "not reproduced", "missing": [],
-                      "parts": [_part(env, f"{f} minus {slow}, first half of the evaluations", d, lo, hi, bool(lo > 0),
+                      "verdict": order_verdict(lo, hi), "missing": [],
+                      "parts": [_part(env, f"{f} minus {slow}, first half of the evaluations", d, lo, hi, order_verdict(lo, hi),
                                       f"first {half:,} steps, {len(xf)}/{len(xs)} seeds")]})
     return combine(parts)
 

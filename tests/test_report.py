@@ -43,19 +43,46 @@ def test_difference_ci_is_welch():
 def test_beats_and_similar_give_the_right_verdicts():
     clear = runs({"IS": [10.0, 10.5, 11.0], "MADDPG": [2.0, 2.5, 3.0]})
     assert beats(clear, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "reproduced"
-    assert beats(clear, "PP-N2-v0", "MADDPG", "IS")["verdict"] == "not reproduced"
-    assert similar(clear, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "not reproduced"
+    assert beats(clear, "PP-N2-v0", "MADDPG", "IS")["verdict"] == "not reproduced"  # the interval lies below zero
+    assert similar(clear, "PP-N2-v0", "IS", "MADDPG", margin=100.0)["verdict"] == "not reproduced"  # excludes zero
     overlap = runs({"IS": [2.0, 6.0, 4.0], "MADDPG": [3.0, 5.0, 4.5]})
-    assert beats(overlap, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "not reproduced"
-    assert similar(overlap, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "reproduced"
+    assert beats(overlap, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "inconclusive"  # contains zero
+    d, lo, hi = difference_ci(final_per_seed(overlap, "PP-N2-v0", "IS"), final_per_seed(overlap, "PP-N2-v0", "MADDPG"))
+    # "performs like" needs the whole interval within the margin; without a margin it stays undecided
+    assert similar(overlap, "PP-N2-v0", "IS", "MADDPG", margin=max(-lo, hi) + 0.01)["verdict"] == "reproduced"
+    assert similar(overlap, "PP-N2-v0", "IS", "MADDPG", margin=max(-lo, hi) - 0.01)["verdict"] == "inconclusive"
+    assert similar(overlap, "PP-N2-v0", "IS", "MADDPG")["verdict"] == "inconclusive"
     missing = beats(clear, "PP-N2-v0", "IS", "DIAL")
     assert missing["verdict"] == "not yet measured" and "DIAL" in missing["ours"]
+
+
+def test_combine_reads_a_claim_over_several_parts():
+    from is_core.report import combine
+
+    def v(*verdicts):
+        return combine([{"ours": x, "verdict": x} for x in verdicts])["verdict"]
+
+    assert v("reproduced", "reproduced") == "reproduced"
+    assert v("reproduced", "inconclusive") == "inconclusive"  # nothing contradicts it, not all decided
+    assert v("reproduced", "not reproduced") == "partly reproduced"
+    assert v("inconclusive", "not reproduced") == "not reproduced"
+    assert v("reproduced", "not yet measured") == "partly measured: some reproduced"
+
+
+def test_margin_is_a_share_of_the_random_to_heuristic_span():
+    from is_core.report import SIMILAR_MARGIN, margin_of
+
+    refs = {"PP-N2-v0": {"random": 6.1, "heuristic": 83.2}, "CN-N3-v0": {"random": -34.3, "heuristic": -20.3}}
+    assert margin_of("PP-N2-v0", refs) == pytest.approx(SIMILAR_MARGIN * 77.1)
+    assert margin_of("CN-N3-v0", refs) == pytest.approx(SIMILAR_MARGIN * 14.0)
+    assert margin_of("TJ-N3-v0", refs) is None and margin_of("PP-N2-v0", None) is None
 
 
 def test_reproduction_table_numbers_every_claim_and_judges_only_what_exists():
     df = runs({"IS": [10.0, 10.5, 11.0], "MADDPG": [2.0, 2.5, 3.0], "MADDPG-p": [1.0, 1.5, 2.0],
                "Comm-OA": [2.2, 2.4, 2.9]})
-    t = reproduction_table(df).set_index("#")
+    refs = {"PP-N2-v0": {"random": 0.0, "heuristic": 100.0}}  # margin 10: Comm-OA - MADDPG lies within it
+    t = reproduction_table(df, references=refs).set_index("#")
     assert t.index.tolist() == list(range(1, 23))
     assert t.loc[21, "claim"].endswith("PP-N2-v0") and t.loc[21, "verdict"] == "reproduced"
     assert t.loc[22, "verdict"] == "not yet measured"
@@ -135,7 +162,7 @@ def test_verdict_table_has_one_row_per_measured_comparison_with_its_effect():
 
     df = runs({"IS": [10.0, 10.5, 11.0], "MADDPG": [2.0, 2.5, 3.0], "MADDPG-p": [1.0, 1.5, 2.0],
                "Comm-OA": [2.2, 2.4, 2.9]})
-    v = verdict_table(df)
+    v = verdict_table(df, references={"PP-N2-v0": {"random": 0.0, "heuristic": 100.0}})
     assert list(v.columns) == ["#", "claim", "verdict", "setting", "comparison", "effect", "budget"]
     # measured on PP-N2 only: claim 1 (Comm-OA vs MADDPG), claim 6 (IS vs the two baselines with runs), claim 21
     assert v["#"].tolist() == [1, 6, 6, 21]
@@ -143,12 +170,13 @@ def test_verdict_table_has_one_row_per_measured_comparison_with_its_effect():
     row = v[v["#"] == 21].iloc[0]
     d, lo, hi = difference_ci(final_per_seed(df, "PP-N2-v0", "IS"), final_per_seed(df, "PP-N2-v0", "MADDPG-p"))
     assert row["comparison"] == "IS minus MADDPG-p" and row["verdict"] == "reproduced"
-    assert row["effect"] == f"{d:+.2f} [{lo:.2f}, {hi:.2f}] (holds)"
+    assert row["effect"] == f"{d:+.2f} [{lo:.2f}, {hi:.2f}] (reproduced)"
     assert row["budget"] == "4,000 steps, 3/3 seeds"
     # claim 6 is only partly measured (DIAL, TarMAC, ATOC have no run): its parts hold, the claim is not reproduced yet
     assert set(v[v["#"] == 6]["verdict"]) == {"partly measured: some reproduced"}
-    assert v[v["#"] == 1]["effect"].iloc[0].endswith("(does not hold)") is False  # Comm-OA ~ MADDPG: the interval holds 0
-    left = unmeasured_claims(df)
+    assert v[v["#"] == 1]["effect"].iloc[0].endswith("(reproduced)")  # Comm-OA ~ MADDPG: the interval is within +-10
+    assert verdict_table(df)[lambda x: x["#"] == 1]["effect"].iloc[0].endswith("(inconclusive)")  # no margin known
+    left = unmeasured_claims(df, references={"PP-N2-v0": {"random": 0.0, "heuristic": 100.0}})
     assert left["qualitative"] == [12, 13]
     assert 2 in left["not yet measured"] and 6 not in left["not yet measured"] and 21 not in left["not yet measured"]
     assert sorted(left["not yet measured"] + left["qualitative"] + sorted(set(v["#"]))) == list(range(1, 23))
