@@ -100,7 +100,7 @@ def confirm_candidates() -> dict[str, tuple]:
 
 def confirmation_table(results: str | Path, envs=CONFIRM_ENVS, steps: int = STEPS) -> pd.DataFrame:
     """:func:`study_table` of the paper preset and ``short`` on each of ``envs`` (an ``env`` column,
-    and ``difference``: short's mean final return minus the paper preset's on that env)."""
+    and ``difference``: short's mean final return minus the paper preset's, same env and scheme)."""
     from .train import reference_returns
 
     parts = []
@@ -108,10 +108,15 @@ def confirmation_table(results: str | Path, envs=CONFIRM_ENVS, steps: int = STEP
         df = study_results(results, env, steps, confirm_candidates())
         if df.empty:
             continue
-        t = study_table(df, reference_returns(env)["random"], steps).assign(env=env)
-        means = t.set_index("candidate")["final_return"]
-        parts.append(t.assign(difference=means.get("short", np.nan) - means.get("paper", np.nan)))
+        parts.append(with_difference(study_table(df, reference_returns(env)["random"], steps).assign(env=env)))
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+
+
+def with_difference(t: pd.DataFrame) -> pd.DataFrame:
+    """``t`` (one env's :func:`study_table`) with ``difference``: the scheme's ``short`` mean final
+    return minus its ``paper`` one (NaN where either is missing), one scheme at a time."""
+    means = t.set_index(["scheme", "candidate"])["final_return"].to_dict()
+    return t.assign(difference=[means.get((sc, "short"), np.nan) - means.get((sc, "paper"), np.nan) for sc in t["scheme"]])
 
 
 def best_candidates(table: pd.DataFrame, scheme: str = "maddpg", k: int = 3) -> list[str]:

@@ -143,7 +143,7 @@ def test_reproduction_table_lists_every_claim(book):
     assert "<table" in computed and "verdict" in computed
     assert computed.count("<tr") >= 23, "the computed table needs a header and one row per claim"
     # every claim gets a verdict, measured or not
-    assert sum(computed.count(v) for v in ("not yet measured", "reproduced", "qualitative")) >= 22
+    assert sum(computed.count(v) for v in ("not yet measured", "reproduced", "inconclusive", "qualitative")) >= 22
     # the page opens with the compact verdicts, the six Fig. 3 panels and the aggregate view; the details are collapsed
     heads = [computed.find(h) for h in ("<h2>Verdicts", "<h2>Fig. 3 at a glance", "<h2>The aggregate view", "<h2>Details")]
     assert -1 not in heads and heads == sorted(heads), heads

@@ -108,3 +108,11 @@ def test_the_confirmation_compares_the_paper_preset_with_short_by_their_folder_s
     assert recipe_name(cfg) == "short"
     folders = {j.run_dir.name for j in sweep.jobs(["short-budget-confirm"], "book")}
     assert folders == {f"{e}__maddpg__50000steps__seeds0-1-2{suffix}" for e in sb.CONFIRM_ENVS for suffix in ("", "__short")}
+
+
+def test_the_confirmation_difference_is_taken_within_each_scheme():
+    t = pd.DataFrame({"scheme": ["maddpg", "maddpg", "is", "is", "dial"], "candidate": ["paper", "short", "paper", "short", "paper"],
+                      "final_return": [4.0, 40.0, 5.0, 30.0, 3.0]})
+    out = sb.with_difference(t)
+    assert out["difference"].tolist()[:4] == [36.0, 36.0, 25.0, 25.0]  # two schemes with the same candidates
+    assert np.isnan(out["difference"].iloc[4])  # no short run of DIAL
