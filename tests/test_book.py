@@ -145,7 +145,7 @@ def test_reproduction_table_lists_every_claim(book):
     # every claim gets a verdict, measured or not
     assert sum(computed.count(v) for v in ("not yet measured", "reproduced", "inconclusive", "qualitative")) >= 22
     # the page opens with the compact verdicts, the six Fig. 3 panels and the aggregate view; the details are collapsed
-    heads = [computed.find(h) for h in ("<h2>Verdicts", "<h2>Fig. 3 at a glance", "<h2>The aggregate view", "<h2>Details")]
+    heads = [computed.find(f"</span>{h}<a") for h in ("Verdicts", "Fig. 3 at a glance", "The aggregate view across settings", "Details")]
     assert -1 not in heads and heads == sorted(heads), heads
     assert "<th>effect</th>" in computed and "<th>budget</th>" in computed
     assert "<th>iqm</th>" in computed and "<th>probability</th>" in computed
