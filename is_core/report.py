@@ -95,15 +95,15 @@ def _part(setting: str, comparison: str, d: float, lo: float, hi: float, verdict
             "budget": budget}
 
 
-def _compare(df: pd.DataFrame, env: str, a: str, b: str, last: int, holds) -> dict:
+def _compare(df: pd.DataFrame, env: str, a: str, b: str, last: int, judge) -> dict:
     """``a`` against ``b`` on ``env``: both means (95% intervals), the difference with its Welch
-    interval, and the verdict ``holds(lo, hi)`` of that interval."""
+    interval, and the verdict ``judge(lo, hi)`` of that interval."""
     xa, xb = final_per_seed(df, env, a, last), final_per_seed(df, env, b, last)
     if xa is None or xb is None:
         return _missing([n for n, x in ((a, xa), (b, xb)) if x is None])
     d, lo, hi = difference_ci(xa, xb)
     steps = int(df[(df["env"] == env) & (df["label"] == a)]["step"].max())
-    verdict = holds(lo, hi)
+    verdict = judge(lo, hi)
     return {"ours": f"{a} {_fmt(xa)} vs {b} {_fmt(xb)}; difference {d:.2f} [{lo:.2f}, {hi:.2f}] ({len(xa)}/{len(xb)} seeds, {steps:,} steps)",
             "verdict": verdict, "missing": [],
             "parts": [_part(env, f"{a} minus {b}", d, lo, hi, verdict, f"{steps:,} steps, {len(xa)}/{len(xb)} seeds")]}
