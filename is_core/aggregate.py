@@ -21,6 +21,8 @@ from contextlib import contextmanager
 import numpy as np
 import pandas as pd
 
+from .report import final_by_seed
+
 
 #: bootstrap replications of the intervals (rliable's default is 50,000; 2,000 keep the
 #: interval ends stable to about 0.01 on these score ranges and the notebook fast)
@@ -45,15 +47,6 @@ def common_settings(df: pd.DataFrame, labels: Sequence[str]) -> list[str]:
     return [e for e in envs if all(((df["env"] == e) & (df["label"] == lab)).any() for lab in labels)]
 
 
-def _final_by_seed(df: pd.DataFrame, env: str, label: str, last: int) -> pd.Series | None:
-    """Per seed (the index), the final performance of :func:`is_core.report.final_per_seed`."""
-    g = df[(df["env"] == env) & (df["label"] == label)]
-    if g.empty:
-        return None
-    steps = sorted(g["step"].unique())[-last:]
-    return g[g["step"].isin(steps)].groupby("seed")["eval_return"].mean()
-
-
 def score_matrices(df: pd.DataFrame, labels: Sequence[str], references: Mapping[str, Mapping[str, float]],
                    envs: Sequence[str] | None = None, last: int = 3) -> tuple[dict[str, np.ndarray], list[str]]:
     """``{label: scores}`` with ``scores[run, setting]`` the normalised final performance, the
@@ -67,7 +60,7 @@ def score_matrices(df: pd.DataFrame, labels: Sequence[str], references: Mapping[
     for lab in labels:
         cols = []
         for e in envs:
-            x = _final_by_seed(df, e, lab, last)
+            x = final_by_seed(df, e, lab, last)
             if x is None:
                 raise ValueError(f"no stored run of {lab} on {e}; the settings of an aggregate must be common to all labels")
             if e not in references or not {"random", "heuristic"} <= set(references[e]):

@@ -21,12 +21,20 @@ import pandas as pd
 BASELINES = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC")
 
 
-def final_per_seed(df: pd.DataFrame, env: str, label: str, last: int = 3) -> np.ndarray | None:
+def final_by_seed(df: pd.DataFrame, env: str, label: str, last: int = 3) -> pd.Series | None:
+    """Per seed (the index), the mean evaluation return over the last ``last`` evaluations of
+    ``label`` on ``env``; ``None`` when there is no such run."""
     g = df[(df["env"] == env) & (df["label"] == label)]
     if g.empty:
         return None
     steps = sorted(g["step"].unique())[-last:]
-    return g[g["step"].isin(steps)].groupby("seed")["eval_return"].mean().to_numpy()
+    return g[g["step"].isin(steps)].groupby("seed")["eval_return"].mean()
+
+
+def final_per_seed(df: pd.DataFrame, env: str, label: str, last: int = 3) -> np.ndarray | None:
+    """:func:`final_by_seed` as an array, seeds in order."""
+    x = final_by_seed(df, env, label, last)
+    return None if x is None else x.to_numpy()
 
 
 def difference_ci(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
