@@ -1,6 +1,6 @@
 """The batched collection step of Algorithm 1: every seed's environments take one step together.
 
-:class:`SeedEnvs` steps one batched environment per seed; :class:`Collector` is one environment
+:class:`SeedEnvs` steps the environments of all seeds as one batch, each seed's from its own generator; :class:`Collector` is one environment
 step of the training loop for all of them at once:
 
 1. the actions: uniform random in ``[-1, 1]`` during the ``warmup_steps``, else the policy's
@@ -36,39 +36,58 @@ def to_members(x: torch.Tensor) -> torch.Tensor:
 
 
 class SeedEnvs:
-    """One batched environment per seed (independent generators), stepped together.
+    """The environments of every stacked seed, ``E`` per seed, stepped together.
+
+    Where the task's step is row-independent (``BatchedEnv.rows_independent``: PP, TJ) they are one
+    batched environment of ``S x E`` copies with one generator group per seed: a step is one call,
+    and seed ``s``'s block follows, bitwise, the trajectory of its environments alone. Otherwise
+    (CN) each seed keeps an environment of its own, stepped in a loop.
 
     ``reset() -> obs[S, E, N, O]``; ``step(actions[S, E, N, A])`` -> stacked outputs.
     """
 
     def __init__(self, env_id: str, seeds, num_envs: int, device, seed_offset: int = 0, same_seed: int | None = None):
-        self.envs = [envs.make(env_id, num_envs, device=device, seed=(same_seed if same_seed is not None else s + seed_offset)) for s in seeds]
         self.same_seed, self.seeds, self.seed_offset = same_seed, list(seeds), seed_offset
+        self.num_envs = num_envs
+        self._env_seeds = [same_seed if same_seed is not None else s + seed_offset for s in self.seeds]
+        self.batched = envs.spec(env_id).cls.rows_independent
+        if self.batched:  # one environment, a generator group per seed
+            self.envs = [envs.make(env_id, num_envs * len(self.seeds), device=device, seed=self._env_seeds)]
+        else:
+            self.envs = [envs.make(env_id, num_envs, device=device, seed=s) for s in self._env_seeds]
         e = self.envs[0]
         self.n_agents, self.obs_dim, self.action_dim, self.episode_length = e.n_agents, e.obs_dim, e.action_dim, e.episode_length
         self.fixed_length = e.fixed_length
         self.check_finite = True  # the trainer turns it off: its actions are tanh outputs, and the check reads the device
 
+    def _split(self, x: torch.Tensor) -> torch.Tensor:
+        return x.view(len(self.seeds), self.num_envs, *x.shape[1:])
+
+    def settings(self) -> dict:
+        return self.envs[0].settings()
+
     def reset(self) -> torch.Tensor:
-        if self.same_seed is not None:
-            return torch.stack([e.reset(seed=self.same_seed) for e in self.envs])
-        return torch.stack([e.reset(seed=s + self.seed_offset) for e, s in zip(self.envs, self.seeds)])
+        if self.batched:
+            return self._split(self.envs[0].reset(seed=self._env_seeds))
+        return torch.stack([e.reset(seed=s) for e, s in zip(self.envs, self._env_seeds)])
 
     def step(self, actions: torch.Tensor):
+        if self.batched:
+            obs, reward, term, trunc, info = self.envs[0].step(actions.reshape(-1, *actions.shape[2:]), check_finite=self.check_finite)
+            return self._split(obs), self._split(reward), self._split(term), self._split(trunc), self._split(info["final_obs"])
         outs = [e.step(a, check_finite=self.check_finite) for e, a in zip(self.envs, actions)]
-        obs = torch.stack([o[0] for o in outs])
-        reward = torch.stack([o[1] for o in outs])
-        term = torch.stack([o[2] for o in outs])
-        trunc = torch.stack([o[3] for o in outs])
-        final = torch.stack([o[4]["final_obs"] for o in outs])
-        return obs, reward, term, trunc, final
+        return tuple(torch.stack([o[k] for o in outs]) for k in range(4)) + (torch.stack([o[4]["final_obs"] for o in outs]),)
 
     def get_state(self) -> list[dict]:
-        return [e.get_state() for e in self.envs]
+        """One state per seed, in the layout of that seed's environment alone (checkpoints keep it)."""
+        return self.envs[0].group_states() if self.batched else [e.get_state() for e in self.envs]
 
     def set_state(self, states: list[dict]) -> None:
-        for e, s in zip(self.envs, states):
-            e.set_state(s)
+        if self.batched:
+            self.envs[0].load_group_states(states)
+        else:
+            for e, s in zip(self.envs, states):
+                e.set_state(s)
 
 
 def generators(seeds, offset: int, device) -> list[torch.Generator]:

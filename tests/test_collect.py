@@ -137,3 +137,35 @@ def test_state_round_trip_continues_identically():
         g.set_state(s)
     other.collect()
     assert torch.equal(replay2.data["obs"][:, :2], after) and other.step == col.step
+
+
+@pytest.mark.parametrize("env_id", ["PP-N3-v0", "CN-N3-v0", "TJ-N4-v0"])
+@pytest.mark.parametrize("same_seed", [None, 5])
+def test_seed_envs_step_as_one_batch_and_match_each_seed_alone(env_id, same_seed):
+    """SeedEnvs is one batched environment (one call per step), block s bitwise the environments
+    of seed s alone, through auto-resets; its state keeps the per-seed checkpoint layout."""
+    from is_core import envs as envs_mod
+
+    seeds, e = [2, 0, 7], 2
+    se = SeedEnvs(env_id, seeds, e, "cpu", seed_offset=100, same_seed=same_seed)
+    if se.batched:  # PP, TJ: one environment for all seeds
+        assert len(se.envs) == 1 and se.envs[0].num_envs == len(seeds) * e and len(se.envs[0].generators) == len(seeds)
+    else:  # CN: one per seed
+        assert [x.num_envs for x in se.envs] == [e] * len(seeds)
+    assert se.batched == (env_id != "CN-N3-v0")
+    alone = [envs_mod.make(env_id, e, seed=same_seed if same_seed is not None else s + 100) for s in seeds]
+    obs = se.reset()
+    assert obs.shape == (3, e, se.n_agents, se.obs_dim)
+    assert torch.equal(obs, torch.stack([a.reset(seed=same_seed if same_seed is not None else s + 100) for a, s in zip(alone, seeds)]))
+    g = torch.Generator().manual_seed(3)
+    for t in range(se.episode_length + 3):
+        act = torch.rand(3, e, se.n_agents, se.action_dim, generator=g) * 2 - 1
+        out = se.step(act)
+        ref = [a.step(x) for a, x in zip(alone, act)]
+        for k in range(4):
+            assert torch.equal(out[k], torch.stack([r[k] for r in ref])), (t, k)
+        assert torch.equal(out[4], torch.stack([r[4]["final_obs"] for r in ref]))
+    states = se.get_state()
+    assert len(states) == 3
+    for st, a in zip(states, alone):
+        assert all(torch.equal(st[k], v) for k, v in a.get_state().items())

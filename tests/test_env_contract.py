@@ -295,3 +295,69 @@ def test_settings_are_json_friendly(env_id):
     settings = env.settings()
     assert json.loads(json.dumps(settings)) == settings
     assert set(settings) <= set(env.setting_names())
+
+
+# ------------------------------------------------------------------ generator groups
+def _same(a: torch.Tensor, b: torch.Tensor, exact: bool) -> bool:
+    return torch.equal(a, b) if exact else torch.allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("per_group", [1, 3])
+def test_generator_groups_follow_separate_copies_exactly(env_id, per_group):
+    """``seed=[s_1..s_G]``: block g of the batch is the trajectory of a separate copy of
+    ``per_group`` environments seeded s_g (through auto-resets, with the env's own random actions):
+    bitwise where the task declares ``rows_independent``, else to float32 rounding."""
+    seeds = [4, 0, 9]
+    exact = spec(env_id).cls.rows_independent
+    grouped = make(env_id, len(seeds) * per_group, seed=seeds)
+    alone = [make(env_id, per_group, seed=s) for s in seeds]
+    assert grouped.group_size == per_group and len(grouped.generators) == len(seeds)
+    obs = grouped.reset()
+    assert torch.equal(obs, torch.cat([e.reset() for e in alone]))
+    for t in range(2 * grouped.episode_length + 2):
+        act = grouped.random_actions()  # each block from its own generator
+        assert torch.equal(act, torch.cat([e.random_actions() for e in alone]))
+        out = grouped.step(act)
+        outs = [e.step(a) for e, a in zip(alone, act.split(per_group))]
+        for k in range(4):
+            assert _same(out[k], torch.cat([o[k] for o in outs]), exact), (t, k)
+        assert _same(out[4]["final_obs"], torch.cat([o[4]["final_obs"] for o in outs]), exact)
+        if t == grouped.episode_length // 2:
+            states = grouped.group_states()
+            for st, e in zip(states, alone):
+                ref = e.get_state()
+                assert set(st) == set(ref)
+                assert all(_same(st[k], ref[k], exact or k in ("generator", "t")) for k in ref)
+    # reseeding on reset: one seed per group; the group states restore the whole batch
+    obs = grouped.reset(seed=seeds[::-1])
+    assert torch.equal(obs, torch.cat([make(env_id, per_group, seed=s).reset() for s in seeds[::-1]]))  # draws only
+    saved = grouped.group_states()
+    a = grouped.random_actions()
+    first = grouped.step(a)[0]
+    grouped.load_group_states(saved)
+    assert torch.equal(grouped.step(a)[0], first)
+
+
+def test_generator_groups_refuse_bad_seeds():
+    with pytest.raises(ValueError, match="multiple of the number of seeds"):
+        make(IDS[0], 5, seed=[0, 1])
+    with pytest.raises(ValueError, match="one per generator group"):
+        make(IDS[0], 4, seed=[0, 1.5])
+    env = make(IDS[0], 4, seed=[0, 1])
+    with pytest.raises(ValueError, match="give 2 seed"):
+        env.reset(seed=3)
+    with pytest.raises(ValueError, match="expected 2 group state"):
+        env.load_group_states(env.group_states()[:1])
+
+
+def test_which_tasks_step_as_one_batch():
+    """CN's soft contact is a softplus, whose vectorised and scalar kernels round differently on
+    this project's CPUs (8134 of 100,000 float32 values differed between one call and calls on 3
+    at a time, when this was written): the same inputs give other results at another batch size,
+    so CN is not rows_independent. The difference is rounding only."""
+    x = torch.randn(10_000, generator=torch.Generator().manual_seed(0)) * 0.05
+    whole = torch.nn.functional.softplus(x, beta=100.0)
+    parts = torch.cat([torch.nn.functional.softplus(p, beta=100.0) for p in x.split(3)])
+    assert torch.allclose(whole, parts, rtol=1e-6, atol=1e-9)
+    assert not spec("CN-N3-v0").cls.rows_independent
+    assert all(spec(i).cls.rows_independent for i in IDS if spec(i).cls.name in ("PP", "TJ"))

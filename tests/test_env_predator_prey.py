@@ -38,13 +38,15 @@ def test_data_files_are_there():
 
 
 # ---------------------------------------------------------------------------------- parity
+@pytest.mark.parametrize("groups", [False, True], ids=["one generator", "a generator group per episode"])
 @pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
-def test_parity_with_the_authors_environment(path):
-    """All recorded episodes in one batch, float64: every array at every step to 1e-9."""
+def test_parity_with_the_authors_environment(path, groups):
+    """All recorded episodes in one batch, float64: every array at every step to 1e-9 (also with one
+    generator group per episode, the layout of stacked training seeds)."""
     d, meta = _load(path)
     n_ep, n_steps = d["actions"].shape[:2]
     assert n_ep == meta["episodes"] and n_steps == meta["episode_length"]
-    env = _env_from_meta(meta, n_ep)
+    env = _env_from_meta(meta, n_ep, seed=list(range(n_ep)) if groups else 0)
     assert env.prey_radius == pytest.approx(meta["prey_radius"], abs=0)
     env.reset()
     env.set_state({"pred_pos": torch.from_numpy(d["init_pred"])})

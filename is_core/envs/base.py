@@ -23,12 +23,20 @@ Rules shared by all environments:
 * All randomness comes from ``self.generator``, a :class:`torch.Generator` the environment
   owns on its device. ``get_state()`` returns every tensor of the state (generator included)
   and ``set_state()`` restores it exactly.
+* Generator groups: ``seed`` may be a list of ``G`` seeds (``B`` a multiple of ``G``). The
+  environments are then ``G`` contiguous blocks of ``B / G``, each drawing from its own generator,
+  so block ``g`` follows exactly the trajectory of a separate ``B / G``-environment copy seeded
+  with ``seed[g]``: the stacked seeds of a training run step as one batch
+  (``is_core.collect.SeedEnvs``) while each seed keeps its own random stream.
+  :meth:`group_states` / :meth:`load_group_states` give the state of each block in the layout of
+  a separate copy's ``get_state()``.
 * ``dtype`` is float32 by default; float64 is used by the parity tests.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import Any, ClassVar
 
 import torch
@@ -61,6 +69,11 @@ class BatchedEnv:
     #: environments reset together stay in lockstep and the trainer knows an episode's end from its
     #: step counter; a task with terminal states sets this to False
     fixed_length: ClassVar[bool] = True
+    #: a row's step is computed by operations whose float result does not depend on how many rows
+    #: the batch has, so the environments of several seeds can step as one batch (generator groups)
+    #: and each seed still follows, bitwise, its trajectory alone; a task whose kernels round a row
+    #: differently at other batch sizes (vectorised versus scalar paths) sets this to False
+    rows_independent: ClassVar[bool] = True
 
     def _init_common(self, num_envs: int, device: str | torch.device, dtype: torch.dtype, seed: int | None) -> None:
         self.num_envs = _check_positive_int("num_envs", num_envs)
@@ -68,12 +81,51 @@ class BatchedEnv:
         if dtype not in (torch.float32, torch.float64):
             raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
         self.dtype = dtype
-        self.generator = torch.Generator(device=self.device)
-        self.generator.manual_seed(0 if seed is None else int(seed))
+        seeds = self._group_seeds(seed)
+        self.generators = [torch.Generator(device=self.device) for _ in seeds]
+        for g, s in zip(self.generators, seeds):
+            g.manual_seed(0 if s is None else s)
+        self.generator = self.generators[0]
+        self.group_size = self.num_envs // len(self.generators)  # environments per generator group
         self.t = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
         # the common t of every environment while they step in lockstep (fixed-length tasks after a
         # full reset), known on the host; None when it must be read from ``self.t``
         self._lockstep_t: int | None = 0 if self.fixed_length else None
+
+    def _group_seeds(self, seed) -> list[int | None]:
+        """``seed`` as one seed per generator group (an int or None: one group)."""
+        def integer(x) -> bool:
+            return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+
+        if seed is None or integer(seed):
+            seeds = [None if seed is None else int(seed)]
+        elif isinstance(seed, (list, tuple)) and seed and all(integer(s) for s in seed):
+            seeds = [int(s) for s in seed]
+        else:
+            raise ValueError(f"seed must be an integer, None or a non-empty list of integers (one per generator group), got {seed!r}")
+        if hasattr(self, "generators") and len(seeds) != len(self.generators):
+            raise ValueError(f"this environment has {len(self.generators)} generator group(s): give {len(self.generators)} seed(s), got {seed!r}")
+        if self.num_envs % len(seeds):
+            raise ValueError(f"num_envs ({self.num_envs}) must be a multiple of the number of seeds ({len(seeds)}): one block of environments per seed")
+        return seeds
+
+    def _rand(self, *tail: int, dtype: torch.dtype | None = None) -> torch.Tensor:
+        """Uniform ``[B, *tail]``: each generator group's rows from its own generator."""
+        dtype = self.dtype if dtype is None else dtype
+        if len(self.generators) == 1:
+            return torch.rand(self.num_envs, *tail, generator=self.generator, device=self.device, dtype=dtype)
+        return torch.cat([torch.rand(self.group_size, *tail, generator=g, device=self.device, dtype=dtype) for g in self.generators])
+
+    def _randint(self, high: int, *tail: int) -> torch.Tensor:
+        """Integers in ``[0, high)`` ``[B, *tail]``: each generator group's rows from its own generator."""
+        if len(self.generators) == 1:
+            return torch.randint(0, high, (self.num_envs, *tail), generator=self.generator, device=self.device)
+        return torch.cat([torch.randint(0, high, (self.group_size, *tail), generator=g, device=self.device) for g in self.generators])
+
+    def _group_rows(self, mask: torch.Tensor) -> list[tuple[torch.Generator, torch.Tensor]]:
+        """The rows where ``mask[B]``, split by generator group: ``[(generator, its rows)]``."""
+        k = self.group_size
+        return [(g, mask[i * k:(i + 1) * k].nonzero(as_tuple=True)[0] + i * k) for i, g in enumerate(self.generators)]
 
     @classmethod
     def setting_names(cls) -> list[str]:
@@ -85,12 +137,14 @@ class BatchedEnv:
 
     # ------------------------------------------------------------------ public API
     def reset(self, seed: int | None = None) -> torch.Tensor:
-        """Reset all ``B`` environments; reseed the generator first when ``seed`` is given.
+        """Reset all ``B`` environments; reseed the generator first when ``seed`` is given
+        (with generator groups, a list of one seed per group).
 
         Returns ``obs[B, N, O]``.
         """
         if seed is not None:
-            self.generator.manual_seed(int(seed))
+            for g, s in zip(self.generators, self._group_seeds(seed)):
+                g.manual_seed(s)
         every = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
         self._reset_envs(every)
         self.t.zero_()
@@ -148,8 +202,29 @@ class BatchedEnv:
         """Every tensor of the state, the generator's state included (copies)."""
         state = {k: v.clone() for k, v in self._state_tensors().items()}
         state["t"] = self.t.clone()
-        state["generator"] = self.generator.get_state()
+        if len(self.generators) == 1:
+            state["generator"] = self.generator.get_state()
+        else:
+            state["generators"] = [g.get_state() for g in self.generators]
         return state
+
+    def group_states(self) -> list[dict[str, torch.Tensor]]:
+        """The state of each generator group's block, each as ``get_state()`` of a separate copy."""
+        whole = self.get_state()
+        gens = whole.pop("generators", None) or [whole.pop("generator")]
+        k = self.group_size
+        return [{**{key: v[i * k:(i + 1) * k].clone() for key, v in whole.items()}, "generator": gen}
+                for i, gen in enumerate(gens)]
+
+    def load_group_states(self, states: list[dict[str, torch.Tensor]]) -> None:
+        """Restore the blocks from :meth:`group_states` (or from separate copies' ``get_state()``)."""
+        if len(states) != len(self.generators):
+            raise ValueError(f"expected {len(self.generators)} group state(s), got {len(states)}")
+        keys = set(states[0]) - {"generator"}
+        whole = {key: torch.cat([st[key] for st in states]) for key in keys}
+        if all("generator" in st for st in states):
+            whole["generators"] = [st["generator"] for st in states]
+        self.set_state(whole)
 
     def set_state(self, state: dict[str, torch.Tensor]) -> None:
         """Restore a state produced by :meth:`get_state`, or a partial one built by hand for tests
@@ -158,6 +233,12 @@ class BatchedEnv:
         state = dict(state)
         if "generator" in state:
             self.generator.set_state(state.pop("generator"))
+        if "generators" in state:
+            gens = state.pop("generators")
+            if len(gens) != len(self.generators):
+                raise ValueError(f"state has {len(gens)} generator states, this environment {len(self.generators)} groups")
+            for g, st in zip(self.generators, gens):
+                g.set_state(st)
         if "t" in state:
             self.t.copy_(state.pop("t").to(self.device))
             same = bool((self.t == self.t[0]).all())  # once per restore, not per step
@@ -187,9 +268,12 @@ class BatchedEnv:
         return -math.inf, math.inf
 
     def random_actions(self, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Uniform random actions ``[B, N, A]`` in ``[-1, 1]`` (from ``generator``, default the env's)."""
-        g = self.generator if generator is None else generator
-        u = torch.rand(self.num_envs, self.n_agents, self.action_dim, generator=g, device=self.device, dtype=self.dtype)
+        """Uniform random actions ``[B, N, A]`` in ``[-1, 1]`` (from ``generator``, default the env's own:
+        each group's from its generator)."""
+        if generator is None:
+            u = self._rand(self.n_agents, self.action_dim)
+        else:
+            u = torch.rand(self.num_envs, self.n_agents, self.action_dim, generator=generator, device=self.device, dtype=self.dtype)
         return 2.0 * u - 1.0
 
     def settings(self) -> dict[str, Any]:

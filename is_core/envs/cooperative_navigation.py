@@ -107,6 +107,9 @@ class CooperativeNavigation(BatchedEnv):
     """
 
     name = "CN"
+    # the soft contact's softplus rounds differently in its vectorised and scalar paths, so a row's
+    # result depends on where it sits in the batch: each seed's environments step on their own
+    rows_independent = False
     action_dim = 2
 
     def __init__(self, num_envs: int = 1, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32,
@@ -207,7 +210,7 @@ class CooperativeNavigation(BatchedEnv):
         # stream consumed does not depend on which environments ended.
         n = self.n_agents
         positions = self._state[:, : 4 * n]
-        fresh = torch.rand(positions.shape, generator=self.generator, device=self.device, dtype=self.dtype) * 2.0 - 1.0
+        fresh = self._rand(positions.shape[1]) * 2.0 - 1.0
         m = mask.unsqueeze(1)
         positions.copy_(torch.where(m, fresh, positions))
         self._vel.masked_fill_(m, 0.0)

@@ -152,14 +152,14 @@ class PredatorPrey(BatchedEnv):
         return 0.0, 1.0
 
     # ------------------------------------------------------------------ contract
-    def _draw_starts(self, count: int) -> torch.Tensor:
+    def _draw_starts(self, count: int, generator: torch.Generator) -> torch.Tensor:
         """``count`` start positions ``[count, 2]``, each farther than ``1.5 radius`` from every prey."""
         out = torch.zeros(count, 2, device=self.device, dtype=self.dtype)
         pending = torch.arange(count, device=self.device)
         limit_sq = (_START_CLEARANCE * self.radius) ** 2
         m = self._lattice.numel()
         while pending.numel() > 0:  # rounds of redraws (one host sync per round), never a loop over envs
-            cand = torch.rand(pending.numel(), _START_CANDIDATES, 2, generator=self.generator, device=self.device, dtype=self.dtype)
+            cand = torch.rand(pending.numel(), _START_CANDIDATES, 2, generator=generator, device=self.device, dtype=self.dtype)
             # the lattice is a product grid: the nearest prey is the nearest lattice coordinate on each axis
             k = ((cand - self._lattice[0]) / self._lattice_step).round().clamp(0, m - 1).long()
             gap = cand - self._lattice[k]
@@ -172,18 +172,18 @@ class PredatorPrey(BatchedEnv):
         return out
 
     def _reset_envs(self, mask: torch.Tensor) -> None:
-        idx = mask.nonzero(as_tuple=True)[0]
-        nb = idx.numel()
-        if nb == 0:
-            return
-        if self.n_coop == 1:  # one common start for all predators
-            starts = self._draw_starts(nb).unsqueeze(1).expand(nb, self.n_agents, 2)
-        else:  # independent starts
-            starts = self._draw_starts(nb * self.n_agents).view(nb, self.n_agents, 2)
-        self.pred_pos[idx] = starts
-        self.prey_alive[idx] = True
-        self.prey_shown[idx] = True
-        self.bonus[idx] = 1
+        n = self.n_agents
+        for gen, rows in self._group_rows(mask):  # each generator group draws its own starts
+            k = rows.numel()
+            if k == 0:
+                continue
+            if self.n_coop == 1:  # one common start for all predators
+                self.pred_pos[rows] = self._draw_starts(k, gen).unsqueeze(1).expand(k, n, 2)
+            else:  # independent starts
+                self.pred_pos[rows] = self._draw_starts(k * n, gen).view(k, n, 2)
+        self.prey_alive[mask] = True
+        self.prey_shown[mask] = True
+        self.bonus[mask] = 1
 
     def _step(self, actions: torch.Tensor):
         pos = (self.pred_pos + self.action_scale * actions).clamp_(0.0, 1.0)

@@ -254,9 +254,9 @@ class TrafficJunction(BatchedEnv):
     def _reset_envs(self, mask: torch.Tensor) -> None:
         # Draw for every environment and keep the draws where ``mask``: no host sync.
         b, n = self.num_envs, self.n_agents
-        keys = torch.rand(b, N_ENTRIES, generator=self.generator, device=self.device)
+        keys = self._rand(N_ENTRIES, dtype=torch.float32)
         entry = keys.argsort(dim=1)[:, :n]  # N distinct entries
-        route = torch.randint(0, N_ROUTES, (b, n), generator=self.generator, device=self.device)
+        route = self._randint(N_ROUTES, n)
         m = mask.unsqueeze(1)
         self.entry.copy_(torch.where(m, entry, self.entry))
         self.route.copy_(torch.where(m, route, self.route))
@@ -290,11 +290,11 @@ class TrafficJunction(BatchedEnv):
         dy = pos[..., 1].unsqueeze(-1) - self.entry_pos[:, 1]
         near = dx * dx + dy * dy < self._overlap_sq
         occupied = (near & ~arrived.unsqueeze(-1)).any(dim=1)  # [B, 4]
-        keys = torch.rand(b, N_ENTRIES, generator=self.generator, device=self.device) + 2.0 * occupied
+        keys = self._rand(N_ENTRIES, dtype=torch.float32) + 2.0 * occupied
         order = keys.argsort(dim=1)  # free entries first, each group in random order
         rank = (arrived.long().cumsum(dim=1) - 1).clamp(min=0) % N_ENTRIES  # k-th arriving car of its env
         entry = torch.where(arrived, order.gather(1, rank), self.entry)
-        route = torch.randint(0, N_ROUTES, (b, n), generator=self.generator, device=self.device)
+        route = self._randint(N_ROUTES, n)
         self.entry.copy_(entry)
         self.route.copy_(torch.where(arrived, route, self.route))
         self.progress.masked_fill_(arrived, 0.0)
