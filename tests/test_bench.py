@@ -28,3 +28,35 @@ def test_one_imagined_trajectory_is_29_percent_of_an_is_update():
     c = trainer.ctx
     share = rollout_flops(c.n_agents, c.obs_dim, c.action_dim, trainer.cfg) / update_flops("is", c.n_agents, c.obs_dim, c.action_dim, trainer.cfg)
     assert 0.28 < share < 0.31
+
+
+def test_end_to_end_benchmark_imports_a_second_version_side_by_side():
+    """benchmarks/bench_end_to_end.py imports the old code under another package name: the copy is
+    a separate package (its own modules, its own environment registry) that trains like is_core."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    import is_core
+    from is_core.config import preset
+    from is_core.train import Trainer
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("bench_end_to_end", root / "benchmarks" / "bench_end_to_end.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    try:
+        copy = bench.import_as("is_core_copy_for_test", root / "is_core")
+        config, train = bench.submodule(copy, "config"), bench.submodule(copy, "train")
+        assert copy is not is_core and train.Trainer is not Trainer
+        assert train.__name__ == "is_core_copy_for_test.train"
+        kw = dict(env="PP-N2-v0", scheme="maddpg", seeds=(0,), total_steps=200, warmup_steps=50, eval_every=100,
+                  checkpoint_every=200, eval_episodes=2, progress=False)
+        a = train.Trainer(config.preset("smoke", **kw))
+        b = Trainer(preset("smoke", **kw))
+        for _ in range(60):
+            a.collect(), b.collect()
+        assert torch.equal(a.collector.obs, b.collector.obs)
+    finally:
+        for name in [m for m in sys.modules if m.startswith("is_core_copy_for_test")]:
+            del sys.modules[name]
