@@ -77,6 +77,45 @@ class Row:
         self.rates.append(steps / (time.perf_counter() - t0))
 
 
+def seed_env_table(seeds_list=(1, 5, 10), env_ids=("PP-N3-v0", "TJ-N3-v0"), repeats: int = 5, seconds: float = 0.5) -> str:
+    """One environment step of S stacked seeds (one environment each): ``SeedEnvs`` (one batched
+    call, a generator group per seed) against a loop over per-seed environments (the layout before)."""
+    from is_core import envs
+    from is_core.collect import SeedEnvs
+
+    rows = []
+    for env_id in env_ids:
+        for s in seeds_list:
+            batched = SeedEnvs(env_id, range(s), 1, "cpu")
+            batched.check_finite = False
+            alone = [envs.make(env_id, 1, seed=k) for k in range(s)]
+            batched.reset(), [e.reset() for e in alone]
+            act = torch.zeros(s, 1, batched.n_agents, batched.action_dim)
+
+            def step_batched(b=batched, a=act):
+                b.step(a)
+
+            def step_loop(es=alone, a=act):
+                outs = [e.step(x, check_finite=False) for e, x in zip(es, a)]
+                torch.stack([o[0] for o in outs]), torch.stack([o[1] for o in outs])
+
+            rows.append([env_id, s, step_batched, step_loop, [], []])
+    for _ in range(repeats):
+        for row in rows:
+            for fn, out in ((row[2], row[4]), (row[3], row[5])):
+                t0, n = time.perf_counter(), 0
+                while time.perf_counter() - t0 < seconds:
+                    fn()
+                    n += 1
+                out.append((time.perf_counter() - t0) / n)
+    lines = ["| environment | seeds | one batch (us per step) | loop over seeds (us per step) | speed-up |",
+             "| --- | --- | --- | --- | --- |"]
+    for env_id, s, _, _, tb, tl in rows:
+        ratio = statistics.median(b_ / a_ for a_, b_ in zip(tb, tl))
+        lines.append(f"| {env_id} | {s} | {statistics.median(tb) * 1e6:,.0f} | {statistics.median(tl) * 1e6:,.0f} | {ratio:.2f}x |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> str:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -131,7 +170,12 @@ def main(argv=None) -> str:
             f"of {args.seconds:g} s per row, round-robin over the rows in one process, both versions imported side by side; "
             "*vs f639b94*: the median of the per-round ratios to the old version's row with the same scheme and seeds. "
             f"One torch thread; CPU {_cpu_name()}; torch {torch.__version__}. Written by `benchmarks/bench_end_to_end.py`.")
-    return publish("\n".join(lines) + "\n\n" + note + "\n", args.out)
+    envs_note = ("One environment step of all stacked seeds, one environment per seed as in training: `is_core.collect.SeedEnvs` "
+                 "(one batched call, a generator group per seed) against a loop over one environment per seed (the layout before "
+                 "round 2); medians of the same rounds; *speed-up*: median of the per-round ratios.")
+    text = ("\n".join(lines) + "\n\n" + note + "\n\n" + seed_env_table(repeats=args.repeats, seconds=min(args.seconds, 0.5))
+            + "\n\n" + envs_note + "\n")
+    return publish(text, args.out)
 
 
 if __name__ == "__main__":
