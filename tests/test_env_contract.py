@@ -9,7 +9,7 @@ import torch
 
 from is_core.envs import make, registered_ids, spec
 
-IDS = registered_ids()
+IDS = [i for i in registered_ids() if spec(i).cls.__module__.startswith("is_core.")]  # the package's own tasks (not the tests' Reach-v0)
 B = 6
 
 
@@ -361,3 +361,6 @@ def test_which_tasks_step_as_one_batch():
     assert torch.allclose(whole, parts, rtol=1e-6, atol=1e-9)
     assert not spec("CN-N3-v0").cls.rows_independent
     assert all(spec(i).cls.rows_independent for i in IDS if spec(i).cls.name in ("PP", "TJ"))
+    from is_core.envs.base import BatchedEnv
+
+    assert not BatchedEnv.rows_independent  # opt-in: a task of one's own keeps one environment per seed

@@ -69,11 +69,13 @@ class BatchedEnv:
     #: environments reset together stay in lockstep and the trainer knows an episode's end from its
     #: step counter; a task with terminal states sets this to False
     fixed_length: ClassVar[bool] = True
-    #: a row's step is computed by operations whose float result does not depend on how many rows
-    #: the batch has, so the environments of several seeds can step as one batch (generator groups)
-    #: and each seed still follows, bitwise, its trajectory alone; a task whose kernels round a row
-    #: differently at other batch sizes (vectorised versus scalar paths) sets this to False
-    rows_independent: ClassVar[bool] = True
+    #: opt-in: the task draws every random number through :meth:`_rand` / :meth:`_randint` /
+    #: :meth:`_group_rows` (so each generator group draws from its own generator) and computes a
+    #: row's step by operations whose float result does not depend on how many rows the batch has,
+    #: so the environments of several seeds can step as one batch and each seed still follows,
+    #: bitwise, its trajectory alone (PP and TJ; not CN, whose softplus rounds a row differently at
+    #: other batch sizes). A task that leaves it False gets one environment object per seed.
+    rows_independent: ClassVar[bool] = False
 
     def _init_common(self, num_envs: int, device: str | torch.device, dtype: torch.dtype, seed: int | None) -> None:
         self.num_envs = _check_positive_int("num_envs", num_envs)

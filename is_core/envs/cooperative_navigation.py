@@ -107,9 +107,9 @@ class CooperativeNavigation(BatchedEnv):
     """
 
     name = "CN"
-    # the soft contact's softplus rounds differently in its vectorised and scalar paths, so a row's
-    # result depends on where it sits in the batch: each seed's environments step on their own
-    rows_independent = False
+    # not rows_independent: the soft contact's softplus rounds differently in its vectorised and
+    # scalar paths, so a row's result depends on where it sits in the batch (each seed's
+    # environments step on their own); its draws go through the generator groups all the same
     action_dim = 2
 
     def __init__(self, num_envs: int = 1, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32,

@@ -93,6 +93,7 @@ class PredatorPrey(BatchedEnv):
     """
 
     name = "PP"
+    rows_independent = True  # every draw goes through the generator groups; row-wise exact operations
     action_dim = 2
 
     def __init__(self, num_envs: int = 1, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32,

@@ -171,6 +171,7 @@ class TrafficJunction(BatchedEnv):
     """
 
     name = "TJ"
+    rows_independent = True  # every draw goes through the generator groups; row-wise exact operations
     action_dim = 1
 
     def __init__(self, num_envs: int = 1, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32,
