@@ -254,7 +254,7 @@ class TrafficJunction(BatchedEnv):
     # ------------------------------------------------------------------ contract
     def _reset_envs(self, mask: torch.Tensor) -> None:
         # Draw for every environment and keep the draws where ``mask``: no host sync.
-        b, n = self.num_envs, self.n_agents
+        n = self.n_agents
         keys = self._rand(N_ENTRIES, dtype=torch.float32)
         entry = keys.argsort(dim=1)[:, :n]  # N distinct entries
         route = self._randint(N_ROUTES, n)
