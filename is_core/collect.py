@@ -47,8 +47,7 @@ class SeedEnvs:
     """
 
     def __init__(self, env_id: str, seeds, num_envs: int, device, seed_offset: int = 0, same_seed: int | None = None):
-        self.same_seed, self.seeds, self.seed_offset = same_seed, list(seeds), seed_offset
-        self.num_envs = num_envs
+        self.seeds, self.num_envs = list(seeds), num_envs
         self._env_seeds = [same_seed if same_seed is not None else s + seed_offset for s in self.seeds]
         self.batched = envs.spec(env_id).cls.rows_independent
         if self.batched:  # one environment, a generator group per seed

@@ -114,14 +114,10 @@ class BatchedEnv:
     def _rand(self, *tail: int, dtype: torch.dtype | None = None) -> torch.Tensor:
         """Uniform ``[B, *tail]``: each generator group's rows from its own generator."""
         dtype = self.dtype if dtype is None else dtype
-        if len(self.generators) == 1:
-            return torch.rand(self.num_envs, *tail, generator=self.generator, device=self.device, dtype=dtype)
         return torch.cat([torch.rand(self.group_size, *tail, generator=g, device=self.device, dtype=dtype) for g in self.generators])
 
     def _randint(self, high: int, *tail: int) -> torch.Tensor:
         """Integers in ``[0, high)`` ``[B, *tail]``: each generator group's rows from its own generator."""
-        if len(self.generators) == 1:
-            return torch.randint(0, high, (self.num_envs, *tail), generator=self.generator, device=self.device)
         return torch.cat([torch.randint(0, high, (self.group_size, *tail), generator=g, device=self.device) for g in self.generators])
 
     def _group_rows(self, mask: torch.Tensor) -> list[tuple[torch.Generator, torch.Tensor]]:
