@@ -485,21 +485,39 @@ def _run_ray(todo: Sequence[Job], workers: int | None, address: str | None, fini
         return
     started = not ray.is_initialized()
     if started:
-        if address is None:
-            # Ray starts its workers at nice 15 (its `worker_niceness`); beside any other work on the
-            # machine they then get almost no CPU and a job seems to hang. Our tasks are the work.
-            os.environ.setdefault("RAY_worker_niceness", "0")
-        # a local instance's workers import is_core from this checkout; on a cluster it must be
-        # installed on every node (or shipped with a runtime_env of the user's own ray.init)
-        env = None if address else {"env_vars": {"PYTHONPATH": os.pathsep.join(
-            p for p in (str(Path(__file__).resolve().parents[1]), os.environ.get("PYTHONPATH", "")) if p)}}
-        ray.init(address=address, num_cpus=None if address else (workers or os.cpu_count()), include_dashboard=False,
-                 log_to_driver=False, runtime_env=env)
+        _init_ray(ray, workers, address)
     try:
         _run_ray_tasks(ray, todo, finished, log)
     finally:
         if started:
             ray.shutdown()
+
+
+def _init_ray(ray, workers: int | None, address: str | None) -> None:
+    """Start (no address) or join (address) a Ray instance for a sweep.
+
+    A local instance's processes inherit the driver's environment when ``ray.init`` starts them,
+    so the checkout's path is put on ``PYTHONPATH`` for that moment only (the workers then import
+    this checkout's is_core even where it is not installed). A ``runtime_env`` would do the same
+    but makes Ray start a second set of workers for it, beside the ones it prestarts: measured on
+    this 2-core machine, about 2.7 s more for 4 small tasks. On a cluster is_core must be installed
+    on every node (or shipped with a runtime_env of the user's own ``ray.init``)."""
+    saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "RAY_worker_niceness")}
+    if address is None:
+        # Ray starts its workers at nice 15 (its `worker_niceness`); beside any other work on the
+        # machine they then get almost no CPU and a job seems to hang. Our tasks are the work.
+        os.environ.setdefault("RAY_worker_niceness", "0")
+        os.environ["PYTHONPATH"] = os.pathsep.join(
+            p for p in (str(Path(__file__).resolve().parents[1]), saved["PYTHONPATH"] or "") if p)
+    try:
+        ray.init(address=address, num_cpus=None if address else (workers or os.cpu_count()),
+                 include_dashboard=False, log_to_driver=False)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _run_ray_tasks(ray, todo: Sequence[Job], finished, log: tuple = ()) -> None:

@@ -235,6 +235,32 @@ def test_ray_backend_runs_a_real_sweep_on_a_local_instance(tmp_path):
     assert not any(p.suffix == ".lock" for p in tmp_path.iterdir())
 
 
+def test_a_local_ray_instance_gets_the_checkout_on_its_path_without_a_runtime_env(monkeypatch):
+    """The local instance's processes inherit PYTHONPATH (with this checkout first) and worker
+    niceness 0 at ``ray.init``; no runtime_env is passed (it would start a second set of workers),
+    and the driver's environment is as before afterwards. On a cluster nothing is changed."""
+    import os
+    from pathlib import Path
+
+    seen = []
+
+    class FakeRay:
+        def init(self, **kw):
+            seen.append((kw, os.environ.get("PYTHONPATH"), os.environ.get("RAY_worker_niceness")))
+
+    monkeypatch.setenv("PYTHONPATH", "/elsewhere")
+    monkeypatch.delenv("RAY_worker_niceness", raising=False)
+    sweep._init_ray(FakeRay(), 2, None)
+    kw, path, nice = seen[-1]
+    checkout = str(Path(sweep.__file__).resolve().parents[1])
+    assert path.split(os.pathsep) == [checkout, "/elsewhere"] and nice == "0"
+    assert "runtime_env" not in kw and kw["num_cpus"] == 2 and kw["address"] is None
+    assert os.environ["PYTHONPATH"] == "/elsewhere" and "RAY_worker_niceness" not in os.environ
+    sweep._init_ray(FakeRay(), 2, "ray://head:10001")
+    kw, path, nice = seen[-1]
+    assert path == "/elsewhere" and nice is None and kw["num_cpus"] is None and kw["address"] == "ray://head:10001"
+
+
 def test_a_longer_job_continues_a_finished_shorter_run_to_the_metrics_of_a_fresh_start(tmp_path):
     short = _job(tmp_path / "root", "short").config.replace(total_steps=500)
     short_job = sweep.Job("test", short, tmp_path / "root" / "short")
