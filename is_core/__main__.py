@@ -61,6 +61,14 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--log", action="append", default=[], choices=list(LOGGERS),
                     help="also log each run's metrics to <run folder>/tensorboard (needs the tensorboard package)")
     sw.add_argument("--dry-run", action="store_true", help="print the jobs, their state and an estimated CPU time; train nothing")
+    st = sub.add_parser("store", help="before committing a results root: move the finished runs' checkpoints, and the "
+                                      "weights no page of the book reads, to a git-ignored folder",
+                        description="Move checkpoint.pt of every finished run below --results, and weights.pt where no page "
+                                    "of the book evaluates it (is_core.experiments.book_reads_weights), to KEEP/<run>/; "
+                                    "a checkpoint moved back continues its run.")
+    st.add_argument("--results", default="book/results", help="results root (default book/results)")
+    st.add_argument("--keep", default="runs/checkpoints", help="where the files go, git-ignored (default runs/checkpoints)")
+    st.add_argument("--dry-run", action="store_true", help="print what would move; move nothing")
     return parser
 
 
@@ -113,6 +121,17 @@ def main(argv: list[str] | None = None) -> int:
                        cfg.eval_seed if args.eval_seed is None else args.eval_seed)
         ret = res["return"].tolist()
         print(json.dumps({"run": str(args.run), "eval_return": dict(zip(cfg.seeds, ret)), "mean": float(torch.tensor(ret).mean())}))
+        return 0
+    if args.command == "store":
+        from .experiments import store_runs
+
+        try:
+            moved = store_runs(args.results, args.keep, dry_run=args.dry_run)
+        except FileExistsError as e:
+            parser.error(str(e))
+        for m in moved:
+            print(f"{'would move' if args.dry_run else 'moved'} {m['run']}/{m['file']} -> {m['to']}")
+        print(f"{len(moved)} files {'to move' if args.dry_run else 'moved'}")
         return 0
     if args.command == "sweep":
         from . import sweep

@@ -273,3 +273,49 @@ def run_costs(df: pd.DataFrame) -> pd.DataFrame:
                      "updates": int(last["updates"].iloc[0]), "wall_hours": wall / 3600,
                      "env_steps_per_s": seeds * steps / wall if wall > 0 else float("nan")})
     return pd.DataFrame(rows)
+
+
+#: settings on which every stored run keeps its ``weights.pt``: the message-ablation page evaluates
+#: each communicating scheme there, and the stored-runs test evaluates one run of each scheme
+WEIGHTS_ON_EVERY_RUN = ("PP-N2-v0",)
+
+
+def book_reads_weights(cfg: TrainConfig) -> bool:
+    """Whether a page of the book evaluates this run's weights, so that ``book/results`` keeps them:
+    every run on :data:`WEIGHTS_ON_EVERY_RUN`, and IS with H = 5 and attention on every setting (the
+    imagination analysis, Table 1, Fig. 5 and the reproduction page's message ablation read it).
+    Every other run is drawn from its ``config.json`` and ``metrics.csv`` alone."""
+    return cfg.env in WEIGHTS_ON_EVERY_RUN or (cfg.scheme == "is" and cfg.horizon == 5 and cfg.attention)
+
+
+def store_runs(results: str | Path, keep: str | Path, dry_run: bool = False) -> list[dict]:
+    """Prepare the finished runs below ``results`` for git: move each ``checkpoint.pt``, and each
+    ``weights.pt`` that :func:`book_reads_weights` says no page reads, to ``keep/<run>/`` (a
+    git-ignored folder; a checkpoint there continues the run once moved back). Unfinished runs are
+    left alone. Returns one row per file moved (``run``, ``file``, ``to``); ``dry_run`` moves nothing."""
+    import shutil
+
+    results, keep = resolve_results(results), Path(keep)
+    moved = []
+    for run in find_runs_complete(results):
+        names = ["checkpoint.pt"] + ([] if book_reads_weights(load_config(run)) else ["weights.pt"])
+        for name in names:
+            src = run / name
+            if not src.exists():
+                continue
+            dst = keep / run.relative_to(results) / name
+            if dst.exists():
+                raise FileExistsError(f"{dst} exists already; move it away before storing {src}")
+            if not dry_run:
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                shutil.move(str(src), str(dst))
+            moved.append({"run": run.name, "file": name, "to": str(dst)})
+    return moved
+
+
+def find_runs_complete(root: str | Path) -> list[Path]:
+    """The run folders below ``root`` whose metrics reach their config's ``total_steps``."""
+    from .runs import find_runs
+
+    return [r for r in find_runs(root) if is_complete(r, load_config(r))]
+

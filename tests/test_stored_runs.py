@@ -53,3 +53,55 @@ def test_a_stored_run_evaluates_to_the_return_it_logged(scheme, run):
     # of one stored run 10.1 -> 10.5): at least half the seeds must be exact and none off by more than 1
     exact = sum(abs(g - w) <= 1e-4 for g, w in zip(got, want))
     assert 2 * exact >= len(want) and max(abs(g - w) for g, w in zip(got, want)) <= 1.0, (run.name, got, want)
+
+
+def test_stored_runs_keep_their_weights_exactly_where_a_page_of_the_book_reads_them():
+    """`python -m is_core store` was run before each commit: every finished run's weights.pt is
+    there iff :func:`book_reads_weights` (PP-N2 runs, IS with H=5 and attention), so every page
+    that evaluates a stored run finds its weights and nothing else takes space in git."""
+    from is_core.experiments import book_reads_weights, find_runs_complete
+
+    runs = find_runs_complete(RESULTS)
+    assert runs
+    wrong = [r.name for r in runs if (r / "weights.pt").exists() != book_reads_weights(load_config(r))]
+    assert not wrong, f"run `python -m is_core store` (weights where no page reads them, or missing): {wrong}"
+    kept = {(load_config(r).env, load_config(r).scheme) for r in runs if (r / "weights.pt").exists()}
+    assert {s for e, s in kept if e == "PP-N2-v0"} >= {"maddpg", "dial", "tarmac", "comm_oa", "atoc", "is", "maddpg_p"}
+
+
+def _fake_run(root: Path, env: str, scheme: str, steps: int, total: int, **kw) -> Path:
+    from is_core.config import preset
+    from is_core.runs import write_config, write_metrics
+
+    cfg = preset("smoke", env=env, scheme=scheme, seeds=(0,), total_steps=total, **kw).resolve()
+    run = root / f"{env}__{scheme}__{kw}"
+    run.mkdir(parents=True)
+    write_config(run, cfg, {})
+    write_metrics(run, [{"step": steps, "seed": 0, "scheme": scheme, "env": env, "eval_return": 1.0}])
+    for name in ("weights.pt", "checkpoint.pt"):
+        (run / name).write_bytes(name.encode())
+    return run
+
+
+def test_store_moves_checkpoints_and_the_weights_no_page_reads(tmp_path, capsys):
+    from is_core.__main__ import main
+    from is_core.experiments import store_runs
+
+    res, keep = tmp_path / "results", tmp_path / "keep"
+    pp2 = _fake_run(res, "PP-N2-v0", "dial", 100, 100)
+    is3 = _fake_run(res, "PP-N3-v0", "is", 100, 100)
+    h7 = _fake_run(res, "PP-N3-v0", "is", 100, 100, horizon=7)
+    tj = _fake_run(res, "TJ-N3-v0", "maddpg", 100, 100)
+    partial = _fake_run(res, "TJ-N3-v0", "dial", 50, 100)
+    planned = store_runs(res, keep, dry_run=True)
+    assert all((r / "checkpoint.pt").exists() for r in (pp2, is3, h7, tj))  # a dry run moves nothing
+    assert main(["store", "--results", str(res), "--keep", str(keep)]) == 0
+    assert "6 files moved" in capsys.readouterr().out and len(planned) == 6  # 4 checkpoints, 2 weights
+    for run, kept in ((pp2, True), (is3, True), (h7, False), (tj, False)):
+        assert not (run / "checkpoint.pt").exists() and (keep / run.name / "checkpoint.pt").read_bytes() == b"checkpoint.pt"
+        assert (run / "weights.pt").exists() == kept and (keep / run.name / "weights.pt").exists() == (not kept)
+    assert (partial / "checkpoint.pt").exists() and (partial / "weights.pt").exists()  # still training: untouched
+    assert store_runs(res, keep) == []  # nothing left to move
+    (h7 / "checkpoint.pt").write_bytes(b"new")
+    with pytest.raises(FileExistsError, match="exists already"):
+        store_runs(res, keep)
