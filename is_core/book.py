@@ -59,13 +59,15 @@ PROFILES: ProfileTable = {
         "environments": {"num_envs": 256, "episodes": 2},
         # the runs stored in book/results: the figure notebooks read their grids from is_core.sweep.EXPERIMENTS,
         # under the sweep profile of the stored runs
-        # Fig. 3, Fig. 5, Fig. 6 and Table 1: the runs of the short recipe (50,000 steps, 5 seeds), the first that learned;
+        # Fig. 3-6 and Table 1: the runs of the short recipe (50,000 steps, 5 seeds), the first that learned;
         # round 1's 30,000-step runs are judged in the reproduction report's second table
         "fig3": {"experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4", "fig3-cn-n3", "fig3-tj-n3", "fig3-tj-n4"],
                  "schemes": [], "profile": "short", "results": "book/results", "train_missing": False},
         "fig5": {"experiments": ["table1"], "env": "PP-N3-v0", "profile": "short", "results": "book/results",
                  "train_missing": False},
         "table1": {"experiments": ["table1"], "profile": "short", "results": "book/results", "train_missing": False},
+        "fig4": {"experiments": ["fig4-pp-n4", "fig4-tj-n3"], "horizons": [], "no_attention": True, "profile": "short",
+                 "results": "book/results", "train_missing": False},
         "fig6": {"experiments": ["fig6-pp-n2", "fig6-pp-n3"], "schemes": [], "profile": "short", "results": "book/results",
                  "train_missing": False},
         # the analyses of issue 11 over every stored run of the settings with learned runs
