@@ -318,4 +318,3 @@ def find_runs_complete(root: str | Path) -> list[Path]:
     from .runs import find_runs
 
     return [r for r in find_runs(root) if is_complete(r, load_config(r))]
-

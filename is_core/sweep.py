@@ -499,8 +499,9 @@ def _init_ray(ray, workers: int | None, address: str | None) -> None:
     A local instance's processes inherit the driver's environment when ``ray.init`` starts them,
     so the checkout's path is put on ``PYTHONPATH`` for that moment only (the workers then import
     this checkout's is_core even where it is not installed). A ``runtime_env`` would do the same
-    but makes Ray start a second set of workers for it, beside the ones it prestarts: measured on
-    this 2-core machine, about 2.7 s more for 4 small tasks. On a cluster is_core must be installed
+    but makes Ray start a second set of workers for it, beside the ones it prestarts (measured on
+    this 2-core machine beside two training jobs: 4 tasks importing is_core took 5.9 s with the
+    runtime_env, 3.2 s without; not yet re-measured by benchmarks/bench_sweep.py). On a cluster is_core must be installed
     on every node (or shipped with a runtime_env of the user's own ``ray.init``)."""
     saved = {k: os.environ.get(k) for k in ("PYTHONPATH", "RAY_worker_niceness")}
     if address is None:
