@@ -146,3 +146,18 @@ def test_notebook_sources_are_clean_and_parametrised():
         for cell in code:
             assert not cell.get("outputs") and cell.get("execution_count") is None, f"{name}: commit the notebook without outputs"
             assert len("".join(cell["source"]).splitlines()) <= 15, f"{name}: keep cells short; move long code into is_core"
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "notebooks").glob("*.ipynb")), ids=lambda p: p.stem)
+def test_papermill_infers_every_parameter_the_driver_declares(path):
+    """papermill's own parser of the `parameters` cell (``--help-notebook``) finds every parameter
+    the driver reads from it: a comment it cannot parse (quotes or ``[] =`` in it, as the reproduction
+    and environments notebooks once had) makes papermill skip the line and warn "Passed unknown
+    parameter" on every build, though the value is still injected."""
+    import nbformat
+    from papermill.translators import PythonTranslator
+
+    nb = nbformat.read(path, as_version=4)
+    cell = next(c for c in nb.cells if "parameters" in c.metadata.get("tags", []))
+    inferred = {p.name for p in PythonTranslator.inspect(cell)}
+    assert inferred == set(book.notebook_parameters(path))
