@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from .config import PRESETS, TrainConfig
-from .sweep import PROFILES as SWEEP_PROFILES
+from .sweep import DEFAULT_KEEP, PROFILES as SWEEP_PROFILES
 from .tblog import LOGGERS
 
 
@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="keep only the jobs whose run folder name contains TEXT (repeatable: all must match)")
     sw.add_argument("--log", action="append", default=[], choices=list(LOGGERS),
                     help="also log each run's metrics to <run folder>/tensorboard (needs the tensorboard package)")
+    sw.add_argument("--keep", default=DEFAULT_KEEP,
+                    help=f"where `store` put finished runs' checkpoints: a longer job continues a shorter finished run "
+                         f"whose checkpoint is in its folder or here (default {DEFAULT_KEEP})")
     sw.add_argument("--dry-run", action="store_true", help="print the jobs, their state and an estimated CPU time; train nothing")
     st = sub.add_parser("store", help="before committing a results root: move the finished runs' checkpoints, and the "
                                       "weights no page of the book reads, to a git-ignored folder",
@@ -67,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "of the book evaluates it (is_core.experiments.book_reads_weights), to KEEP/<run>/; "
                                     "a checkpoint moved back continues its run.")
     st.add_argument("--results", default="book/results", help="results root (default book/results)")
-    st.add_argument("--keep", default="runs/checkpoints", help="where the files go, git-ignored (default runs/checkpoints)")
+    st.add_argument("--keep", default=DEFAULT_KEEP, help=f"where the files go, git-ignored (default {DEFAULT_KEEP})")
     st.add_argument("--dry-run", action="store_true", help="print what would move; move nothing")
     return parser
 
@@ -146,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             parser.error(str(e))
         if args.dry_run:
-            print(sweep.format_plan(sweep.plan(job_list, args.results)))
+            print(sweep.format_plan(sweep.plan(job_list, args.results, args.keep)))
             return 0
         from .tblog import check_loggers
 
@@ -154,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
             check_loggers(args.log)
         except ValueError as e:
             parser.error(str(e))
-        rows = sweep.run_sweep(job_list, backend=args.backend, workers=args.workers, address=args.address, log=args.log)
+        rows = sweep.run_sweep(job_list, backend=args.backend, workers=args.workers, address=args.address, log=args.log,
+                               keep=args.keep)
         print(sweep.summary_table(rows))
         return 1 if any(r["result"] == "failed" for r in rows) else 0
     return 2  # pragma: no cover

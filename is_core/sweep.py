@@ -61,6 +61,10 @@ class Profile:
     force: bool = False
 
 
+#: Where ``python -m is_core store`` moves finished runs' checkpoints (git-ignored), and where a
+#: sweep looks for the checkpoint of a shorter run to continue (:func:`shorter_run`).
+DEFAULT_KEEP = "runs/checkpoints"
+
 PROFILES: dict[str, Profile] = {
     "ci": Profile("smoke", 1_000, (0,), force=True),
     "book_r1": Profile("book_r1", 30_000, (0, 1, 2)),
@@ -239,32 +243,47 @@ def _readable(run_dir: Path) -> bool:
     return True
 
 
-def continue_from_shorter(job: Job) -> Path | None:
-    """Seed a missing job's run folder from the longest finished run beside it that differs only in
-    ``total_steps`` (fewer) and the recorded ``preset`` name, and still has its final ``checkpoint.pt`` (checkpoints are not stored in
-    git, so this helps on the machine that trained it): its checkpoint, metrics and config (with the
-    new ``total_steps``) are copied, and the job then resumes from there. Nothing in training depends
-    on ``total_steps``, so the result is the run a fresh start would give (tests/test_sweep.py).
-    Returns the folder it continued, or ``None``."""
-    from .runs import atomic_write_bytes, load_config
+def shorter_run(job: Job, keep: str | Path | None = None) -> tuple[int, Path, Path] | None:
+    """The longest finished run beside ``job``'s folder that differs from it only in ``total_steps``
+    (fewer) and the recorded ``preset`` name, and whose final ``checkpoint.pt`` still exists: in its
+    own folder, or in ``keep/<run>/`` where ``python -m is_core store`` moved it (checkpoints are
+    not stored in git, so this helps on the machine that trained it). Returns ``(its total steps,
+    its folder, the folder holding its checkpoint)``, or ``None``; a damaged checkpoint is never
+    chosen."""
+    from .runs import load_config
 
     same = lambda c: {k: v for k, v in c.to_dict().items() if k not in ("total_steps", "preset")}  # noqa: E731
     parent, want = job.run_dir.parent, same(job.config)
     best = None
     for cand in sorted(parent.iterdir()) if parent.exists() else []:
-        if cand == job.run_dir or not (cand / "checkpoint.pt").exists() or not (cand / "config.json").exists():
+        if cand == job.run_dir or not cand.is_dir() or not (cand / "config.json").exists():
+            continue
+        held = next((d for d in (cand, Path(keep) / cand.name if keep is not None else None)
+                     if d is not None and (d / "checkpoint.pt").exists()), None)
+        if held is None:
             continue
         cfg = load_config(cand)
         if cfg.total_steps >= job.config.total_steps or same(cfg) != want:
             continue
-        if job_state(Job("", cfg, cand)) == "done" and (best is None or cfg.total_steps > best[0]) and _readable(cand):
-            best = (cfg.total_steps, cand)
-    if best is None:
+        if job_state(Job("", cfg, cand)) == "done" and (best is None or cfg.total_steps > best[0]) and _readable(held):
+            best = (cfg.total_steps, cand, held)
+    return best
+
+
+def continue_from_shorter(job: Job, keep: str | Path | None = None) -> Path | None:
+    """Seed a missing job's run folder from :func:`shorter_run`: its checkpoint, metrics and config
+    (with the new ``total_steps``) are copied (the stored checkpoint stays where it is), and the job
+    then resumes from there. Nothing in training depends on ``total_steps``, so the result is the
+    run a fresh start would give (tests/test_sweep.py). Returns the folder it continued, or ``None``."""
+    from .runs import atomic_write_bytes
+
+    found = shorter_run(job, keep)
+    if found is None:
         return None
-    src = best[1]
+    _, src, held = found
     job.run_dir.mkdir(parents=True, exist_ok=True)
-    for name in ("metrics.csv", "checkpoint.pt"):
-        shutil.copy2(src / name, job.run_dir / name)
+    shutil.copy2(src / "metrics.csv", job.run_dir / "metrics.csv")
+    shutil.copy2(held / "checkpoint.pt", job.run_dir / "checkpoint.pt")
     record = json.loads((src / "config.json").read_text())
     record["config"]["total_steps"] = job.config.total_steps
     record["continued_from"] = src.name
@@ -313,14 +332,16 @@ def pick_rate(df, scheme: str, recipe: str, env: str) -> float | None:
     return None
 
 
-def remaining_steps(job: Job) -> int:
-    """Environment steps per seed still to train (from the last checkpoint's step)."""
+def remaining_steps(job: Job, keep: str | Path | None = None) -> int:
+    """Environment steps per seed still to train (from the last checkpoint's step, or from the
+    shorter run it will continue, :func:`shorter_run`)."""
     from .runs import load_metrics
 
     state = job_state(job)
     if state == "done":
         return 0
-    done = 0
+    found = shorter_run(job, keep) if state == "missing" else None
+    done = found[0] if found else 0
     if state == "partial" and (job.run_dir / "metrics.csv").exists():
         m = load_metrics(job.run_dir)
         done = int(m["step"].max()) if len(m) else 0
@@ -328,15 +349,18 @@ def remaining_steps(job: Job) -> int:
     return job.config.total_steps - done
 
 
-def plan(job_list: Sequence[Job], results: str | Path) -> list[dict[str, Any]]:
-    """One row per job for ``--dry-run``: folder, steps, seeds, state and the estimated CPU hours
+def plan(job_list: Sequence[Job], results: str | Path, keep: str | Path | None = None) -> list[dict[str, Any]]:
+    """One row per job for ``--dry-run``: folder, steps, seeds, state (``missing (from N)``: it
+    will continue the finished N-step run, :func:`shorter_run`) and the estimated CPU hours
     (remaining seed-steps over the measured rate of :func:`measured_rate`, one core per job)."""
     rows = []
     for j in job_list:
         rate = measured_rate(j, results)
-        seed_steps = remaining_steps(j) * len(j.config.seeds)
+        state = job_state(j)
+        found = shorter_run(j, keep) if state == "missing" else None
+        seed_steps = remaining_steps(j, keep) * len(j.config.seeds)
         rows.append({"experiment": j.experiment, "run": j.name, "steps": j.config.total_steps,
-                     "seeds": " ".join(map(str, j.config.seeds)), "state": job_state(j),
+                     "seeds": " ".join(map(str, j.config.seeds)), "state": state + (f" (from {found[0]})" if found else ""),
                      "cpu_hours": seed_steps / rate / 3600 if rate else math.nan})
     return rows
 
@@ -400,9 +424,10 @@ class RunLock:
 
 
 # ----------------------------------------------------------------------------- running
-def run_job(config: dict, run_dir: str, log: Sequence[str] = ()) -> dict[str, Any]:
-    """Train one job to its end in this process (skip if done, resume if partial); what a worker runs
-    (``log``: optional loggers, :data:`is_core.tblog.LOGGERS`). Returns ``{"run", "result": done|skipped, "steps", "seconds"}``; raises on failure."""
+def run_job(config: dict, run_dir: str, log: Sequence[str] = (), keep: str | None = None) -> dict[str, Any]:
+    """Train one job to its end in this process (skip if done, resume if partial, else continue a
+    shorter finished run whose checkpoint is in its folder or in ``keep``, :func:`shorter_run`);
+    what a worker runs (``log``: optional loggers, :data:`is_core.tblog.LOGGERS`). Returns ``{"run", "result": done|skipped, "steps", "seconds"}``; raises on failure."""
     import torch
 
     torch.set_num_threads(1)
@@ -417,7 +442,7 @@ def run_job(config: dict, run_dir: str, log: Sequence[str] = ()) -> dict[str, An
             return {"run": job.name, "result": "skipped", "steps": cfg.total_steps, "seconds": 0.0}
         if state == "missing" and job.run_dir.exists():
             shutil.rmtree(job.run_dir)  # killed before its first checkpoint: nothing to resume
-        if state == "missing" and continue_from_shorter(job) is not None:
+        if state == "missing" and continue_from_shorter(job, keep) is not None:
             state = "partial"
         trainer = train(cfg, job.run_dir, resume=state == "partial", log=log)
     return {"run": job.name, "result": "done", "steps": trainer.step, "seconds": time.perf_counter() - t0}
@@ -430,9 +455,12 @@ def _failure(job: Job, exc: BaseException) -> dict[str, Any]:
 
 
 def run_sweep(job_list: Sequence[Job], backend: str = "local", workers: int | None = None, address: str | None = None,
-              progress: bool = True, echo=print, log: Sequence[str] = ()) -> list[dict[str, Any]]:
-    """Run every job; a failing job is reported and the others go on. Returns one row per job
-    (``result``: done, skipped, failed or locked, with ``detail`` for the last two)."""
+              progress: bool = True, echo=print, log: Sequence[str] = (), keep: str | Path | None = None) -> list[dict[str, Any]]:
+    """Run every job; a failing job is reported and the others go on (``keep``: where ``python -m
+    is_core store`` put finished runs' checkpoints, so that a longer job can continue one, see
+    :func:`shorter_run`). Returns one row per job (``result``: done, skipped, failed or locked,
+    with ``detail`` for the last two)."""
+    keep = str(Path(keep).resolve()) if keep is not None else None
     todo = [j for j in job_list if job_state(j) != "done"]
     rows = [{"run": j.name, "result": "skipped", "steps": j.config.total_steps, "seconds": 0.0} for j in job_list if j not in todo]
     bar = None
@@ -449,9 +477,9 @@ def run_sweep(job_list: Sequence[Job], backend: str = "local", workers: int | No
             bar.update(1)
 
     if backend == "local":
-        _run_local(todo, workers or os.cpu_count() or 1, finished, tuple(log))
+        _run_local(todo, workers or os.cpu_count() or 1, finished, tuple(log), keep)
     elif backend == "ray":
-        _run_ray(todo, workers, address, finished, tuple(log))
+        _run_ray(todo, workers, address, finished, tuple(log), keep)
     else:
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
     if bar is not None:
@@ -460,14 +488,14 @@ def run_sweep(job_list: Sequence[Job], backend: str = "local", workers: int | No
     return sorted(rows, key=lambda r: order.get(r["run"], 0))
 
 
-def _run_local(todo: Sequence[Job], workers: int, finished, log: tuple = ()) -> None:
+def _run_local(todo: Sequence[Job], workers: int, finished, log: tuple = (), keep: str | None = None) -> None:
     import concurrent.futures as cf
     import multiprocessing as mp
 
     if not todo:
         return
     with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(run_job, j.config.to_dict(), str(j.run_dir), log): j for j in todo}
+        futures = {pool.submit(run_job, j.config.to_dict(), str(j.run_dir), log, keep): j for j in todo}
         for fut in cf.as_completed(futures):
             job = futures[fut]
             try:
@@ -476,7 +504,8 @@ def _run_local(todo: Sequence[Job], workers: int, finished, log: tuple = ()) -> 
                 finished(_failure(job, e))
 
 
-def _run_ray(todo: Sequence[Job], workers: int | None, address: str | None, finished, log: tuple = ()) -> None:
+def _run_ray(todo: Sequence[Job], workers: int | None, address: str | None, finished, log: tuple = (),
+             keep: str | None = None) -> None:
     try:
         import ray
     except ImportError:
@@ -487,7 +516,7 @@ def _run_ray(todo: Sequence[Job], workers: int | None, address: str | None, fini
     if started:
         _init_ray(ray, workers, address)
     try:
-        _run_ray_tasks(ray, todo, finished, log)
+        _run_ray_tasks(ray, todo, finished, log, keep)
     finally:
         if started:
             ray.shutdown()
@@ -521,11 +550,11 @@ def _init_ray(ray, workers: int | None, address: str | None) -> None:
                 os.environ[k] = v
 
 
-def _run_ray_tasks(ray, todo: Sequence[Job], finished, log: tuple = ()) -> None:
+def _run_ray_tasks(ray, todo: Sequence[Job], finished, log: tuple = (), keep: str | None = None) -> None:
     """One Ray task per job (one CPU each); a task whose worker dies is retried by Ray (up to 3
     times) and resumes from the run's last checkpoint, since :func:`run_job` resumes partial runs."""
     task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)(run_job)
-    refs = {task.remote(j.config.to_dict(), str(j.run_dir), log): j for j in todo}
+    refs = {task.remote(j.config.to_dict(), str(j.run_dir), log, keep): j for j in todo}
     pending = list(refs)
     while pending:
         ready, pending = ray.wait(pending, num_returns=1)

@@ -277,6 +277,35 @@ def test_a_longer_job_continues_a_finished_shorter_run_to_the_metrics_of_a_fresh
     assert sweep.continue_from_shorter(other) is None
 
 
+def test_a_longer_job_continues_a_stored_run_whose_checkpoint_store_moved_away(tmp_path):
+    """`python -m is_core store` moves a finished run's checkpoint.pt to the keep folder; the sweep
+    still continues that run from there (copying, so the stored checkpoint stays), the dry run says
+    so and counts only the remaining steps, and the metrics equal a fresh start's."""
+    from is_core.experiments import store_runs
+
+    root, keep = tmp_path / "root", tmp_path / "keep"
+    short = _job(root, "short").config.replace(total_steps=500)
+    Trainer(short, root / "short").run()
+    moved = store_runs(root, keep)
+    assert {m["file"] for m in moved} == {"checkpoint.pt"} and not (root / "short" / "checkpoint.pt").exists()
+    long = _job(root, "long")
+    assert sweep.shorter_run(long) is None  # without the keep folder there is nothing to continue
+    steps, src, held = sweep.shorter_run(long, keep)
+    assert (steps, src, held) == (500, root / "short", keep / "short")
+    row = sweep.plan([long], root, keep)[0]
+    assert row["state"] == "missing (from 500)" and sweep.remaining_steps(long, keep) == 500
+    assert sweep.remaining_steps(long) == 1000
+    rows = sweep.run_sweep([long], workers=1, progress=False, echo=lambda *_: None, keep=keep)
+    assert rows[0]["result"] == "done" and (keep / "short" / "checkpoint.pt").exists()
+    assert json.loads((long.run_dir / "config.json").read_text())["continued_from"] == "short"
+    fresh = _job(tmp_path / "other", "fresh")
+    Trainer(fresh.config, fresh.run_dir).run()
+    pd.testing.assert_frame_equal(load_metrics(fresh.run_dir)[COMPARED], load_metrics(long.run_dir)[COMPARED])
+    # a damaged checkpoint in the keep folder is never continued
+    (keep / "short" / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    assert sweep.shorter_run(_job(root, "longer"), keep) is None
+
+
 def test_the_estimate_rate_prefers_runs_of_the_same_environment():
     from is_core.sweep import pick_rate
 
