@@ -71,6 +71,9 @@ PROFILES: dict[str, Profile] = {
     "book": Profile("book", 100_000, (0, 1, 2, 3, 4)),
     # the short-budget recipe at the study's budget (book/short_budget.md)
     "short": Profile("short", 50_000, (0, 1, 2, 3, 4)),
+    # the same recipe at twice the budget (issue 14's bar: >= 100,000 steps); each job continues its
+    # 50,000-step run where that run's checkpoint is on disk (:func:`shorter_run`)
+    "short-100k": Profile("short", 100_000, (0, 1, 2, 3, 4)),
     "full": Profile("paper", 3_010_000, tuple(range(10))),
 }
 
