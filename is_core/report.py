@@ -37,6 +37,16 @@ def final_per_seed(df: pd.DataFrame, env: str, label: str, last: int = 3) -> np.
     return None if x is None else x.to_numpy()
 
 
+def early_per_seed(df: pd.DataFrame, env: str, label: str) -> np.ndarray | None:
+    """Per seed (in order), the mean evaluation return over the first half of the evaluations of
+    ``label`` on ``env`` (what "A trains faster" compares); ``None`` when there is no such run."""
+    g = df[(df["env"] == env) & (df["label"] == label)]
+    if g.empty:
+        return None
+    steps = sorted(g["step"].unique())
+    return g[g["step"].isin(steps[: max(1, len(steps) // 2)])].groupby("seed")["eval_return"].mean().to_numpy()
+
+
 def difference_ci(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
     """Mean of ``a`` minus mean of ``b`` and its 95% Welch interval (``scipy.stats.ttest_ind``,
     unequal variances, fractional degrees of freedom)."""
@@ -57,6 +67,22 @@ def _fmt(x: np.ndarray) -> str:
 
     m, lo, hi = mean_ci95(list(x))
     return f"{m:.2f} [{lo:.2f}, {hi:.2f}]" if not math.isnan(lo) else f"{m:.2f}"
+
+
+def quote(x: np.ndarray) -> str:
+    """Seeds' values as the book's prose quotes them: the mean and its 95% interval to one decimal,
+    ``"20.5 [13.3, 27.6]"``."""
+    from .experiments import mean_ci95
+
+    m, lo, hi = mean_ci95(list(x))
+    return f"{m:.1f} [{lo:.1f}, {hi:.1f}]"
+
+
+def quote_difference(a: np.ndarray, b: np.ndarray) -> str:
+    """``a`` minus ``b`` as the book's prose quotes it: :func:`difference_ci` to one decimal,
+    ``"14.8 [3.9, 25.7]"`` (the prose may put a ``+`` before a positive difference)."""
+    d, lo, hi = difference_ci(a, b)
+    return f"{d:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
 NOT_MEASURED = "not yet measured"
@@ -269,17 +295,10 @@ def largest_weights(w: pd.Series, top: Sequence[str], margin: float = WEIGHT_MAR
 
 def _slower(df: pd.DataFrame, env: str, slow: str, fast: Sequence[str]) -> dict:
     """Mean evaluation return over the first half of the evaluations: lower for ``slow`` than each of ``fast``."""
-    def early(label):
-        g = df[(df["env"] == env) & (df["label"] == label)]
-        if g.empty:
-            return None
-        steps = sorted(g["step"].unique())
-        return g[g["step"].isin(steps[: max(1, len(steps) // 2)])].groupby("seed")["eval_return"].mean().to_numpy()
-
-    xs = early(slow)
+    xs = early_per_seed(df, env, slow)
     parts = []
     for f in fast:
-        xf = early(f)
+        xf = early_per_seed(df, env, f)
         if xs is None or xf is None:
             parts.append(_missing([slow if xs is None else f]))
             continue

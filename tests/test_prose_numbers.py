@@ -1,0 +1,78 @@
+"""The numbers the book's prose quotes are the stored runs' numbers.
+
+The chapters (book/*.md) are written by hand, so a re-trained or added run could leave a sentence
+quoting an old mean or interval. Each page below lists the quantities its prose quotes; each is
+recomputed from the stored runs of the ``short`` recipe (``is_core.report``: final performance
+over the last three evaluations, 95% intervals, one decimal) and must appear on that page
+verbatim. When a run changes, this test names the page and the number to update.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from is_core import report
+from is_core.experiments import load_results
+
+BOOK = Path(__file__).resolve().parents[1] / "book"
+SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
+
+#: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
+#: ("early", env, a, b) for a minus b over the first half of the evaluations
+QUOTED: dict[str, list[tuple]] = {
+    "reproduction.md": (
+        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "TJ-N3-v0") for lab in SIX]
+        + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
+        + [("final", "PP-N3-PO-v0", "IS"), ("final", "TJ-N3-v0", "IS (H=3)"), ("final", "TJ-N3-v0", "IS (H=7)")]
+        + [("diff", "PP-N2-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
+        + [("diff", "PP-N3-v0", a, "MADDPG") for a in ("IS", "DIAL", "TarMAC", "ATOC", "Comm-OA")]
+        + [("diff", e, "IS", "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
+        + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
+           ("diff", "TJ-N3-v0", "Comm-OA", "MADDPG")]
+        + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
+    ),
+    "experiments/fig3.md": [("final", "TJ-N3-v0", lab) for lab in SIX] + [("diff", "TJ-N3-v0", "IS", "MADDPG")],
+    "experiments/fig4.md": (
+        [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")]
+        + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("IS (H=3)", "IS", "IS (H=7)")]
+        + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
+    ),
+    "experiments/fig6.md": (
+        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
+        + [("diff", e, a, b) for e in ("PP-N2-v0", "PP-N3-v0") for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"),
+                                                                          ("IS", "MADDPG"))]
+    ),
+}
+
+
+@pytest.fixture(scope="module")
+def short_runs():
+    return load_results(BOOK / "results", recipe="short")
+
+
+def quoted_text(df, quantity: tuple) -> str:
+    """The string the prose must contain for ``quantity`` (see :data:`QUOTED`)."""
+    kind, env, *labels = quantity
+    if kind == "final":
+        x = report.final_per_seed(df, env, labels[0])
+        assert x is not None and len(x) == 5, f"{labels[0]} on {env}: not stored with 5 seeds"
+        return report.quote(x)
+    per_seed = report.final_per_seed if kind == "diff" else report.early_per_seed
+    a, b = (per_seed(df, env, lab) for lab in labels)
+    assert a is not None and b is not None, f"{labels} on {env}: not stored"
+    return report.quote_difference(a, b)
+
+
+def test_the_quote_format_is_the_books():
+    import numpy as np
+
+    assert report.quote(np.array([1.0, 2.0, 3.0])) == "2.0 [-0.5, 4.5]"
+    assert report.quote_difference(np.array([3.0, 4.0, 5.0]), np.array([1.0, 2.0, 3.0])) == "2.0 [-0.3, 4.3]"
+
+
+@pytest.mark.parametrize("page", sorted(QUOTED))
+def test_every_number_the_page_quotes_is_the_stored_runs(page, short_runs):
+    text = (BOOK / page).read_text()
+    wrong = [f"{q}: the runs give {s!r}" for q in QUOTED[page] if (s := quoted_text(short_runs, q)) not in text]
+    assert not wrong, f"book/{page} quotes numbers the stored runs do not give:\n" + "\n".join(wrong)
