@@ -76,3 +76,14 @@ def test_every_number_the_page_quotes_is_the_stored_runs(page, short_runs):
     text = (BOOK / page).read_text()
     wrong = [f"{q}: the runs give {s!r}" for q in QUOTED[page] if (s := quoted_text(short_runs, q)) not in text]
     assert not wrong, f"book/{page} quotes numbers the stored runs do not give:\n" + "\n".join(wrong)
+
+
+def test_the_reproduction_page_quotes_table1s_weights_as_the_stored_is_runs_give_them(short_runs):
+    from is_core.experiments import TABLE1_NAMES, table1_weights
+
+    runs = short_runs[short_runs["env"].isin(list(TABLE1_NAMES))]
+    table = table1_weights(BOOK / "results", runs)  # evaluates the stored weights, 10 episodes per seed
+    text = (BOOK / "reproduction.md").read_text()
+    for name, row in table.iterrows():
+        quoted = ", ".join(f"{w:.3f}" for w in row)
+        assert quoted in text, f"book/reproduction.md should quote {name}'s weights as {quoted}"
