@@ -186,6 +186,52 @@ FIG3_ENVS = ("PP-N2-v0", "PP-N3-v0", "PP-N4-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-
 QUALITATIVE = "qualitative: judged on the figure's page"
 
 
+#: The bar the stored Fig. 3 runs are held to (issue 14): every panel has all six schemes with
+#: this many seeds and steps, and MADDPG's and IS's final performance is above random actions.
+BAR_SEEDS, BAR_STEPS, BAR_ABOVE_RANDOM = 5, 100_000, ("MADDPG", "IS")
+
+
+def coverage_table(df: pd.DataFrame, references: Mapping[str, Mapping[str, float]], envs: Sequence[str] = FIG3_ENVS,
+                   schemes: Sequence[str] = ("MADDPG",) + BASELINES[1:] + ("IS",), seeds: int = BAR_SEEDS,
+                   steps: int = BAR_STEPS, above: Sequence[str] = BAR_ABOVE_RANDOM, last: int = 3) -> pd.DataFrame:
+    """One row per Fig. 3 setting: how many of ``schemes`` are stored, the fewest seeds and steps
+    among them, whether each of ``above`` ends above random actions (the lower end of its 95%
+    interval over seeds above the random-actions return of ``references``), and whether the
+    setting meets the bar (all schemes, ``seeds`` seeds, ``steps`` steps, every ``above`` above
+    random) or what it lacks."""
+    from .experiments import mean_ci95
+
+    rows = []
+    for env in envs:
+        g = df[df["env"] == env]
+        stored = [s for s in schemes if (g["label"] == s).any()]
+        fewest_seeds = min((g.loc[g["label"] == s, "seed"].nunique() for s in stored), default=0)
+        fewest_steps = min((int(g.loc[g["label"] == s, "step"].max()) for s in stored), default=0)
+        lacks = []
+        if len(stored) < len(schemes):
+            lacks.append(f"{len(schemes) - len(stored)} scheme(s) not stored")
+        if stored and fewest_seeds < seeds:
+            lacks.append(f"{fewest_seeds} < {seeds} seeds")
+        if stored and fewest_steps < steps:
+            lacks.append(f"{fewest_steps:,} < {steps:,} steps")
+        row = {"setting": env, "schemes stored": f"{len(stored)}/{len(schemes)}", "fewest seeds": fewest_seeds,
+               "fewest steps": fewest_steps}
+        for lab in above:
+            x = final_per_seed(g, env, lab, last)
+            if x is None:
+                row[f"{lab} above random"] = "not stored"
+                continue
+            m, lo, hi = mean_ci95(list(x))
+            r = references[env]["random"]
+            yes = not math.isnan(lo) and lo > r
+            row[f"{lab} above random"] = f"{'yes' if yes else 'no'}: {m:.1f} [{lo:.1f}, {hi:.1f}] vs {r:.1f}"
+            if not yes:
+                lacks.append(f"{lab} not above random")
+        row["bar"] = "met" if not lacks else "not met: " + "; ".join(lacks)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def _per_env(check, df, envs, a, b, last):
     return combine([_labelled(e, check(df, e, a, b, last)) for e in envs])
 

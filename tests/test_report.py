@@ -180,3 +180,23 @@ def test_verdict_table_has_one_row_per_measured_comparison_with_its_effect():
     assert left["qualitative"] == [12, 13]
     assert 2 in left["not yet measured"] and 6 not in left["not yet measured"] and 21 not in left["not yet measured"]
     assert sorted(left["not yet measured"] + left["qualitative"] + sorted(set(v["#"]))) == list(range(1, 23))
+
+
+def test_coverage_table_says_which_settings_meet_the_bar_and_what_the_others_lack():
+    from is_core.report import coverage_table
+
+    six = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
+    steps = (25_000, 50_000, 75_000, 100_000)
+    full = runs({lab: [10.0, 11.0, 12.0, 13.0, 14.0] for lab in six}, env="PP-N2-v0", steps=steps)
+    # PP-N3: IS learned nothing (its interval reaches down to random actions), one scheme missing
+    weak = runs({**{lab: [10.0, 11.0, 12.0, 13.0, 14.0] for lab in six[:4]}, "IS": [0.0, 1.0, 2.0, 3.0, 4.0]},
+                env="PP-N3-v0", steps=steps)
+    short = runs({lab: [10.0, 11.0, 12.0] for lab in six}, env="TJ-N3-v0", steps=(25_000, 50_000))
+    refs = {e: {"random": 1.0, "heuristic": 20.0} for e in ("PP-N2-v0", "PP-N3-v0", "TJ-N3-v0")}
+    t = coverage_table(pd.concat([full, weak, short]), refs, envs=("PP-N2-v0", "PP-N3-v0", "TJ-N3-v0")).set_index("setting")
+    assert t.loc["PP-N2-v0", "bar"] == "met" and t.loc["PP-N2-v0", "schemes stored"] == "6/6"
+    assert t.loc["PP-N2-v0", "MADDPG above random"].startswith("yes: ")
+    assert t.loc["PP-N3-v0", "schemes stored"] == "5/6" and t.loc["PP-N3-v0", "IS above random"].startswith("no: ")
+    assert t.loc["PP-N3-v0", "bar"] == "not met: 1 scheme(s) not stored; IS not above random"
+    assert t.loc["TJ-N3-v0", "fewest seeds"] == 3 and t.loc["TJ-N3-v0", "fewest steps"] == 50_000
+    assert t.loc["TJ-N3-v0", "bar"] == "not met: 3 < 5 seeds; 50,000 < 100,000 steps"
