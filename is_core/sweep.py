@@ -295,27 +295,109 @@ def continue_from_shorter(job: Job, keep: str | Path | None = None) -> Path | No
 
 
 # ----------------------------------------------------------------------------- estimates
-def measured_rate(job: Job, results: str | Path) -> float | None:
-    """Environment steps per second over all seeds of the finished runs below ``results`` that
-    are most like ``job`` (:func:`pick_rate`); ``None`` if there is none."""
+def measured_rate(job: Job, results: str | Path, rates: "pd.DataFrame | None" = None) -> float | None:
+    """Estimated environment steps per second over all seeds of ``job``, from the finished runs
+    below ``results`` (or their :func:`run_rates`, ``rates``): :func:`loglinear_rate` where the
+    stored runs have seen the job's variant and environment, else :func:`pick_rate`; ``None`` if
+    no run of the scheme is stored."""
     from .config import recipe_name
+    from .experiments import variant_label
     from .runs import load_all_metrics
 
-    df = load_all_metrics(resolve_results(results), complete_only=True)
-    return pick_rate(df, job.config.scheme, recipe_name(job.config), job.config.env)
+    cfg = job.config
+    if rates is None:
+        rates = run_rates(load_all_metrics(resolve_results(results), complete_only=True))
+    variant = variant_label(cfg.scheme, cfg.horizon, cfg.attention)
+    fitted = loglinear_rate(rates, variant, cfg.env, recipe_name(cfg))
+    return fitted if fitted is not None else pick_rate(rates, cfg.scheme, recipe_name(cfg), cfg.env)
 
 
 def run_rates(df) -> "pd.DataFrame":
-    """One row per run of ``df`` (metrics of :func:`is_core.runs.load_all_metrics`): ``scheme``,
-    ``recipe``, ``env`` and ``rate``, the environment steps over all seeds per second of the
-    whole run (last step x seeds / total wall time). The whole run, not the logged per-interval
-    rate: the random warm-up without updates runs several times faster than the rest."""
+    """One row per run of ``df`` (metrics of :func:`is_core.runs.load_all_metrics`): ``run``, ``scheme``,
+    ``variant`` (the legend label, :func:`is_core.experiments.variant_label`), ``recipe``, ``env``
+    and ``rate``, the environment steps over all seeds per second of the whole run (last step x
+    seeds / total wall time). The whole run, not the logged per-interval rate: the random warm-up
+    without updates runs several times faster than the rest."""
     import pandas as pd
 
-    rows = [{"scheme": g["scheme"].iloc[0], "recipe": g["recipe"].iloc[0], "env": g["env"].iloc[0],
+    from .experiments import variant_label
+
+    cols = ["run", "scheme", "variant", "recipe", "env", "rate"]
+    if "rate" in getattr(df, "columns", ()):  # already rates
+        return df
+    rows = [{"run": name, "scheme": g["scheme"].iloc[0], "recipe": g["recipe"].iloc[0], "env": g["env"].iloc[0],
+             "variant": variant_label(g["scheme"].iloc[0], int(g["horizon"].iloc[0]), bool(g["attention"].iloc[0]))
+             if {"horizon", "attention"} <= set(g.columns) else g["scheme"].iloc[0],
              "rate": g["step"].max() * g["seed"].nunique() / g["wall_time_s"].max()}
-            for _, g in df.groupby("run") if g["wall_time_s"].max() > 0]
-    return pd.DataFrame(rows, columns=["scheme", "recipe", "env", "rate"])
+            for name, g in df.groupby("run") if g["wall_time_s"].max() > 0] if len(df) else []
+    return pd.DataFrame(rows, columns=cols)
+
+
+def _family_and_agents(env: str) -> tuple[str, int]:
+    """``PP-N3-PO-v0`` -> ``("PP-PO", 3)``; an id without ``-N<k>`` is its own family with one agent."""
+    import re
+
+    m = re.fullmatch(r"([A-Za-z]+)-N(\d+)(-PO)?-v\d+", env)
+    return (m.group(1) + (m.group(3) or ""), int(m.group(2))) if m else (env, 1)
+
+
+def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str) -> float | None:
+    """The rate of ``variant`` on ``env`` under ``recipe`` from a multiplicative model fitted to the
+    stored runs' rates (:func:`run_rates`): log rate = constant + variant + task family (PP, PP-PO,
+    CN, TJ) + b log(agents) (+ recipe), least squares over the runs of the same recipe when they
+    include the variant and the family, else over all runs with the recipe as a factor; ``None``
+    when no pool has both. A variant's cost measured on one setting and a setting's cost measured
+    with other schemes combine, and a new agent count is extrapolated along ``b`` (fitted on this
+    project's runs: about -1.2, a step with 4 agents costs 1.4x one with 3) when some family of the
+    pool has two agent counts; otherwise the environment itself must be in the pool. How well it
+    predicts the stored runs, each left out in turn, beside :func:`pick_rate`:
+    ``benchmarks/bench_estimate.py`` (:func:`estimate_errors`; the performance page quotes it)."""
+    import numpy as np
+    import pandas as pd
+
+    r = run_rates(rates)
+    if r.empty:
+        return None
+    fam, n = zip(*map(_family_and_agents, r["env"]))
+    r = r.assign(family=list(fam), log_agents=np.log(np.asarray(n, dtype=float)))
+    qfam, qn = _family_and_agents(env)
+    for pool in (r[r["recipe"] == recipe], r):
+        if not ((pool["variant"] == variant).any() and (pool["family"] == qfam).any()):
+            continue
+        if not (pool["env"] == env).any() and not (pool.groupby("family")["log_agents"].nunique() > 1).any():
+            continue  # a new agent count, and no family shows how the cost grows with it
+        factors = ["variant", "family"] + (["recipe"] if pool["recipe"].nunique() > 1 else [])
+        query = pd.DataFrame([{"variant": variant, "family": qfam, "recipe": recipe, "log_agents": np.log(qn)}])
+        both = pd.concat([pool[factors + ["log_agents"]], query[factors + ["log_agents"]]], ignore_index=True)
+        x = pd.get_dummies(both, columns=factors, dtype=float)
+        x.insert(0, "constant", 1.0)
+        x = x.to_numpy(dtype=float)
+        w, *_ = np.linalg.lstsq(x[:-1], np.log(pool["rate"].to_numpy(dtype=float)), rcond=None)
+        return float(np.exp(x[-1] @ w))
+    return None
+
+
+def estimate_errors(rates: "pd.DataFrame", recipe: str | None = None) -> "pd.DataFrame":
+    """How well the two rate estimates predict the stored runs: each run of ``recipe`` (all runs:
+    ``None``) is left out in turn and estimated from the others, by :func:`loglinear_rate` and by
+    :func:`pick_rate`. One row per run: ``run`` (its ``env`` and ``variant``), the measured
+    ``rate`` and each estimate over it (``loglinear``, ``nearest``; NaN where it has nothing to go
+    on)."""
+    import math
+
+    import pandas as pd
+
+    r = run_rates(rates).reset_index(drop=True)
+    rows = []
+    for i, row in r.iterrows():
+        if recipe is not None and row["recipe"] != recipe:
+            continue
+        rest = r.drop(index=i)
+        fit = loglinear_rate(rest, row["variant"], row["env"], row["recipe"])
+        near = pick_rate(rest, row["scheme"], row["recipe"], row["env"])
+        rows.append({"run": row.get("run", ""), "env": row["env"], "variant": row["variant"], "rate": row["rate"],
+                     "loglinear": fit / row["rate"] if fit else math.nan, "nearest": near / row["rate"] if near else math.nan})
+    return pd.DataFrame(rows, columns=["run", "env", "variant", "rate", "loglinear", "nearest"])
 
 
 def pick_rate(df, scheme: str, recipe: str, env: str) -> float | None:
@@ -355,10 +437,13 @@ def remaining_steps(job: Job, keep: str | Path | None = None) -> int:
 def plan(job_list: Sequence[Job], results: str | Path, keep: str | Path | None = None) -> list[dict[str, Any]]:
     """One row per job for ``--dry-run``: folder, steps, seeds, state (``missing (from N)``: it
     will continue the finished N-step run, :func:`shorter_run`) and the estimated CPU hours
-    (remaining seed-steps over the measured rate of :func:`measured_rate`, one core per job)."""
+    (remaining seed-steps over the estimated rate of :func:`measured_rate`, one core per job)."""
+    from .runs import load_all_metrics
+
+    rates = run_rates(load_all_metrics(resolve_results(results), complete_only=True))
     rows = []
     for j in job_list:
-        rate = measured_rate(j, results)
+        rate = measured_rate(j, results, rates)
         state = job_state(j)
         found = shorter_run(j, keep) if state == "missing" else None
         seed_steps = remaining_steps(j, keep) * len(j.config.seeds)

@@ -306,6 +306,29 @@ def test_a_longer_job_continues_a_stored_run_whose_checkpoint_store_moved_away(t
     assert sweep.shorter_run(_job(root, "longer"), keep) is None
 
 
+def test_the_loglinear_rate_combines_a_variants_cost_with_a_settings_and_extrapolates_the_agent_count():
+    from is_core.sweep import loglinear_rate
+
+    base = {"IS": 100.0, "MADDPG": 300.0}
+    family = {"PP": 1.0, "TJ": 1.5}
+    rate = lambda v, f, n: base[v] * family[f] * n ** -1.2  # noqa: E731 - the model's own form, exactly
+    seen = [("IS", "PP", 2), ("IS", "PP", 3), ("MADDPG", "PP", 2), ("MADDPG", "PP", 3), ("MADDPG", "TJ", 3)]
+    rates = pd.DataFrame([{"scheme": v.lower(), "variant": v, "recipe": "short", "env": f"{f}-N{n}-v0", "rate": rate(v, f, n)}
+                          for v, f, n in seen])
+    # IS never ran on TJ, and nothing ran with 4 agents: the model still gives the exact rate
+    assert loglinear_rate(rates, "IS", "TJ-N3-v0", "short") == pytest.approx(rate("IS", "TJ", 3))
+    assert loglinear_rate(rates, "IS", "PP-N4-v0", "short") == pytest.approx(rate("IS", "PP", 4))
+    assert loglinear_rate(rates, "IS", "TJ-N4-v0", "short") == pytest.approx(rate("IS", "TJ", 4))
+    # another recipe's runs are used, with the recipe as a factor, when the recipe has none
+    other = rates.assign(recipe="", rate=rates["rate"] * 0.5)
+    assert loglinear_rate(pd.concat([rates.iloc[:2], other]), "MADDPG", "PP-N2-v0", "short") == pytest.approx(rate("MADDPG", "PP", 2))
+    # nothing to go on: an unseen variant or family, or a new agent count with no family showing the slope
+    assert loglinear_rate(rates, "DIAL", "PP-N2-v0", "short") is None
+    assert loglinear_rate(rates, "IS", "CN-N3-v0", "short") is None
+    assert loglinear_rate(rates[rates["env"] != "PP-N2-v0"], "IS", "PP-N4-v0", "short") is None
+    assert loglinear_rate(rates.iloc[:0], "IS", "PP-N2-v0", "short") is None
+
+
 def test_the_estimate_rate_prefers_runs_of_the_same_environment():
     from is_core.sweep import pick_rate
 
