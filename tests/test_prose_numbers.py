@@ -22,7 +22,7 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: ("early", env, a, b) for a minus b over the first half of the evaluations
 QUOTED: dict[str, list[tuple]] = {
     "reproduction.md": (
-        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "TJ-N3-v0") for lab in SIX]
+        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0", "TJ-N3-v0") for lab in SIX]
         + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("final", "PP-N3-PO-v0", "IS"), ("final", "TJ-N3-v0", "IS (H=3)"), ("final", "TJ-N3-v0", "IS (H=7)")]
         + [("diff", "PP-N2-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
@@ -30,9 +30,12 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff", e, "IS", "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
            ("diff", "TJ-N3-v0", "Comm-OA", "MADDPG")]
+        + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC", "TarMAC", "IS", "Comm-OA")]
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
     ),
-    "experiments/fig3.md": [("final", "TJ-N3-v0", lab) for lab in SIX] + [("diff", "TJ-N3-v0", "IS", "MADDPG")],
+    "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0") for lab in SIX]
+                            + [("diff", e, "IS", "MADDPG") for e in ("CN-N3-v0", "TJ-N3-v0")]
+                            + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC")]),
     "experiments/fig4.md": (
         [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")]
         + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("IS (H=3)", "IS", "IS (H=7)")]
