@@ -32,6 +32,8 @@ QUOTED: dict[str, list[tuple]] = {
            ("diff", "TJ-N3-v0", "Comm-OA", "MADDPG")]
         + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC", "TarMAC", "IS", "Comm-OA")]
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
+        + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
+           ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0") for lab in SIX]
                             + [("diff", e, "IS", "MADDPG") for e in ("CN-N3-v0", "TJ-N3-v0")]
@@ -40,6 +42,8 @@ QUOTED: dict[str, list[tuple]] = {
         [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")]
         + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("IS (H=3)", "IS", "IS (H=7)")]
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
+        + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
+           ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
     ),
     "experiments/fig6.md": (
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
