@@ -298,8 +298,9 @@ def continue_from_shorter(job: Job, keep: str | Path | None = None) -> Path | No
 def measured_rate(job: Job, results: str | Path, rates: "pd.DataFrame | None" = None) -> float | None:
     """Estimated environment steps per second over all seeds of ``job``, from the finished runs
     below ``results`` (or their :func:`run_rates`, ``rates``): :func:`loglinear_rate` where the
-    stored runs have seen the job's variant and environment, else :func:`pick_rate`; ``None`` if
-    no run of the scheme is stored."""
+    stored runs have seen the job's variant and task family, else :func:`pick_rate`; ``None`` if
+    no run of the scheme is stored. For a job that continues a shorter run the whole-run rate is
+    somewhat optimistic: the fast random warm-up is in the part already trained."""
     from .config import recipe_name
     from .experiments import variant_label
     from .runs import load_all_metrics
@@ -317,7 +318,8 @@ def run_rates(df) -> "pd.DataFrame":
     ``variant`` (the legend label, :func:`is_core.experiments.variant_label`), ``recipe``, ``env``
     and ``rate``, the environment steps over all seeds per second of the whole run (last step x
     seeds / total wall time). The whole run, not the logged per-interval rate: the random warm-up
-    without updates runs several times faster than the rest."""
+    without updates runs several times faster than the rest. A ``df`` that is already such a
+    table (it has a ``rate`` column) is returned as it is."""
     import pandas as pd
 
     from .experiments import variant_label
