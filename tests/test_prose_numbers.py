@@ -100,3 +100,23 @@ def test_the_reproduction_page_quotes_table1s_weights_as_the_stored_is_runs_give
     for name, row in table.iterrows():
         quoted = ", ".join(f"{w:.3f}" for w in row)
         assert quoted in text, f"book/reproduction.md should quote {name}'s weights as {quoted}"
+
+
+def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give_it(short_runs):
+    """The bullet "Across settings (aggregate)" quotes the notebook's aggregate view (same labels,
+    references, last evaluations and seeded bootstrap): every scheme's IQM with its interval, IS's
+    probability of improvement over MADDPG with its interval and over each other baseline."""
+    from is_core.aggregate import aggregate_view
+    from is_core.train import reference_returns
+
+    refs = {e: reference_returns(e) for e in short_runs["env"].unique()}
+    iqm, imp, used = aggregate_view(short_runs, SIX, refs, last=3, reps=2000)
+    text = (BOOK / "reproduction.md").read_text()
+    bullet = next(line for line in text.splitlines() if line.startswith("- **Across settings (aggregate).**"))
+    wanted = [f"{r.label} {r.iqm:.3f} [{r.low:.3f}, {r.high:.3f}]" for r in iqm.itertuples()]
+    for r in imp.itertuples():
+        wanted.append(f"MADDPG {r.probability:.2f} [{r.low:.2f}, {r.high:.2f}]" if r.baseline == "MADDPG"
+                      else f"{r.baseline} {r.probability:.2f}")
+    wrong = [w for w in wanted if w not in bullet]
+    assert len(used) >= 4 and not wrong, f"the aggregate over {used} gives {wrong}, not quoted in book/reproduction.md"
+    assert f"Over the {['', '', '', '', 'four', 'five', 'six'][len(used)]} complete settings" in bullet
