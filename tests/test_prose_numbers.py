@@ -17,8 +17,8 @@ from is_core.experiments import load_results
 
 BOOK = Path(__file__).resolve().parents[1] / "book"
 SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
-#: the schemes stored on TJ N=4 so far (TarMAC and ATOC are not)
-TJ4 = ("MADDPG", "DIAL", "Comm-OA", "IS")
+#: the schemes stored on TJ N=4 so far (ATOC is not)
+TJ4 = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations
@@ -37,8 +37,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
         + [("final", "TJ-N4-v0", lab) for lab in TJ4]
-        + [("diff", "TJ-N4-v0", "IS", b) for b in ("MADDPG", "DIAL", "Comm-OA")]
-        + [("diff", "TJ-N4-v0", a, "MADDPG") for a in ("DIAL", "Comm-OA")]
+        + [("diff", "TJ-N4-v0", "IS", b) for b in TJ4 if b != "IS"]
+        + [("diff", "TJ-N4-v0", a, "MADDPG") for a in TJ4 if a not in ("IS", "MADDPG")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0") for lab in SIX]
                             + [("final", "TJ-N4-v0", lab) for lab in TJ4]
