@@ -17,8 +17,8 @@ from is_core.experiments import load_results
 
 BOOK = Path(__file__).resolve().parents[1] / "book"
 SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
-#: the schemes stored on TJ N=4 so far (ATOC is not)
-TJ4 = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
+#: the schemes stored on TJ N=4 (all six)
+TJ4 = SIX
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations
