@@ -8,6 +8,7 @@ verbatim. When a run changes, this test names the page and the number to update.
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -117,6 +118,8 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     for r in imp.itertuples():
         wanted.append(f"MADDPG {r.probability:.2f} [{r.low:.2f}, {r.high:.2f}]" if r.baseline == "MADDPG"
                       else f"{r.baseline} {r.probability:.2f}")
-    wrong = [w for w in wanted if w not in bullet]
+    # a quote followed by a digit is another number (0.41 inside 0.415), not this one
+    wrong = [w for w in wanted if not re.search(re.escape(w) + r"(?!\d)", bullet)]
     assert len(used) >= 4 and not wrong, f"the aggregate over {used} gives {wrong}, not quoted in book/reproduction.md"
-    assert f"Over the {['', '', '', '', 'four', 'five', 'six'][len(used)]} complete settings" in bullet
+    words = {4: "four", 5: "five", 6: "six"}
+    assert f"Over the {words[len(used)]} complete settings" in bullet
