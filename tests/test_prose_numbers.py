@@ -18,14 +18,12 @@ from is_core.experiments import load_results
 
 BOOK = Path(__file__).resolve().parents[1] / "book"
 SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
-#: the schemes stored on TJ N=4 (all six)
-TJ4 = SIX
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations
 QUOTED: dict[str, list[tuple]] = {
     "reproduction.md": (
-        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0", "TJ-N3-v0") for lab in SIX]
+        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
         + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("final", "PP-N3-PO-v0", "IS"), ("final", "TJ-N3-v0", "IS (H=3)"), ("final", "TJ-N3-v0", "IS (H=7)")]
         + [("diff", "PP-N2-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
@@ -37,12 +35,10 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
-        + [("final", "TJ-N4-v0", lab) for lab in TJ4]
-        + [("diff", "TJ-N4-v0", "IS", b) for b in TJ4 if b != "IS"]
-        + [("diff", "TJ-N4-v0", a, "MADDPG") for a in TJ4 if a not in ("IS", "MADDPG")]
+        + [("diff", "TJ-N4-v0", "IS", b) for b in SIX if b != "IS"]
+        + [("diff", "TJ-N4-v0", a, "MADDPG") for a in SIX if a not in ("IS", "MADDPG")]
     ),
-    "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0") for lab in SIX]
-                            + [("final", "TJ-N4-v0", lab) for lab in TJ4]
+    "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
                             + [("diff", e, "IS", "MADDPG") for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")]
                             + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC")]),
     "experiments/fig4.md": (
@@ -111,7 +107,7 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     from is_core.train import reference_returns
 
     refs = {e: reference_returns(e) for e in short_runs["env"].unique()}
-    iqm, imp, used = aggregate_view(short_runs, SIX, refs, last=3, reps=2000)
+    iqm, imp, used = aggregate_view(short_runs, SIX, refs)  # the notebook's last=3 and reps=2000 are the defaults
     text = (BOOK / "reproduction.md").read_text()
     bullet = next(line for line in text.splitlines() if line.startswith("- **Across settings (aggregate).**"))
     wanted = [f"{r.label} {r.iqm:.3f} [{r.low:.3f}, {r.high:.3f}]" for r in iqm.itertuples()]
