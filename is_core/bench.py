@@ -130,6 +130,8 @@ class Case:
     wall: list = field(default_factory=list)
     cpu: list = field(default_factory=list)
     peak_wall: list = field(default_factory=list)  # the matmul peak, timed just before each timing
+    setup_s: float = 0.0          # wall seconds of the case's own preparation that compiles (end-to-end: the fill)
+    first_s: float = math.nan     # wall seconds of setup plus the first call (compilation included), set by run_cases
 
     def time_once(self, sync: Callable[[], None]) -> None:
         sync()
@@ -234,10 +236,12 @@ def end_to_end_case(scheme: str, seeds: int, batch: int, device: str, env: str =
     flags = flags or {}
     with switches(flags):
         trainer = _filled_trainer(env, scheme, seeds, batch, device, warmup=0)
+    t0 = time.perf_counter()
     with switches(flags):
         while len(trainer.replay) < 2 * batch:  # fill past one batch, so every episode end trains
             if bool(trainer.collect().any()):
                 trainer.train_updates()
+    setup_s = time.perf_counter() - t0  # a compiled variant compiles its collection step and update here
 
     def run(trainer=trainer):
         before = trainer.step
@@ -249,7 +253,7 @@ def end_to_end_case(scheme: str, seeds: int, batch: int, device: str, env: str =
                     break
         return float((trainer.step - before) * seeds)
 
-    return Case("end-to-end", scheme, ENVS[env], seeds, run, "env-steps/s", variant=variant)
+    return Case("end-to-end", scheme, ENVS[env], seeds, run, "env-steps/s", variant=variant, setup_s=setup_s)
 
 
 def peak_case(size: int, device: str) -> Case:
@@ -322,6 +326,33 @@ def table(cases: list[Case], peak: Case, note: str) -> str:
     return "\n".join(lines) + "\n\n" + note + "\n"
 
 
+def compile_cost_table(cases: list[Case], variant: str = "torch.compile") -> str:
+    """What compiling costs, per compiled shape: one row per case of ``variant`` with its eager
+    twin (same kind, scheme, agents and stacked seeds): the first call of each (the end-to-end
+    case: the replay fill before it too, where its collection step and update first run), their
+    difference (the compilation, since the eager first call does the same work), and how much
+    work the compiled case must do before it has won that time back (``never`` where it is not
+    faster). ``""`` when no case has ``variant``."""
+    eager = {(c.kind, c.scheme, c.n, c.seeds): c for c in cases if not c.variant}
+    lines = []
+    for c in cases:
+        e = eager.get((c.kind, c.scheme, c.n, c.seeds))
+        if c.variant != variant or e is None:
+            continue
+        cost = c.first_s - e.first_s
+        work = c.seeds if c.kind != "end-to-end" else 1.0   # rates per call unit -> work units (as in table())
+        unit = "seed-updates" if c.kind != "end-to-end" else "env-steps"
+        gain = 1.0 / (e.rate * work) - 1.0 / (c.rate * work)  # seconds saved per unit of work
+        even = f"{cost / gain:,.0f} {unit}" if gain > 0 and cost > 0 else ("at once" if cost <= 0 else "never")
+        name = {"update": "update", "end-to-end": "training (collect + updates)"}.get(c.kind, c.kind)
+        lines.append(f"| {name} | {c.scheme} | {c.n} | {c.seeds} | {c.first_s:.1f} | {e.first_s:.1f} | {cost:.1f} | {even} |")
+    if not lines:
+        return ""
+    head = ["| compiled | scheme | N | seeds | first call, compiled (s) | first call, eager (s) | compilation (s) | won back after |",
+            "| --- | --- | --- | --- | ---: | ---: | ---: | --- |"]
+    return "\n".join(head + lines) + "\n"
+
+
 # ----------------------------------------------------------------------------- profile
 def profile(scheme: str = "is", env: str = "PP-N3-v0", seeds: int = 1, updates: int = 40, steps: int = 400,
             device: str = "cpu", top: int = 12) -> str:
@@ -390,7 +421,11 @@ def run_cases(cases: list[Case], peak: Case, repeats: int, seconds: float, sync)
     """Warm every case up, then ``repeats`` rounds over all cases; a short peak timing goes right
     before each case's, so that each case has a peak measured under the same load."""
     for c in cases:  # warm-up (allocator, lazy initialisation, compilation) and iterations per timing
+        sync()
+        t0 = time.perf_counter()
         c.run()
+        sync()
+        c.first_s = c.setup_s + time.perf_counter() - t0
         c.calibrate(seconds, sync)
     peak.run()
     peak.calibrate(seconds / 4, sync)
@@ -442,8 +477,9 @@ def main(argv=None) -> str:
         cases += update_cases("maddpg", "PP-N3-v0", seeds, 128, device, None, variants=variants)
         if args.compile:
             for scheme in ("maddpg", "is"):
-                for flags, name in (({}, ""), ({"COMPILE_MODE": "default"}, "torch.compile")):
-                    cases.append(end_to_end_case(scheme, 1, 128, device, variant=name, flags=flags))
+                for s in seeds:
+                    for flags, name in (({}, ""), ({"COMPILE_MODE": "default"}, "torch.compile")):
+                        cases.append(end_to_end_case(scheme, s, 128, device, variant=name, flags=flags))
         out = args.out.with_name("ablations.md") if str(args.out) != "-" else args.out
     else:
         for scheme in ("maddpg", "is"):
@@ -469,7 +505,15 @@ def main(argv=None) -> str:
             "every ratio is the median of the ratios within a round; "
             "*spread*: (max - min) / median of a row's timings. Written by `python -m is_core.bench"
             + (" --ablations" + (" --compile" if args.compile else "") if args.ablations else "") + "`.")
-    return publish(table(cases, peak, note), out)
+    text = table(cases, peak, note)
+    cost = compile_cost_table(cases)
+    if cost:
+        text += ("\n" + cost + "\nThe compile cost of each shape (every stacked-seed count compiles anew, `dynamic=False`): "
+                 "the first call of the compiled row and of its eager twin in the same process, wall seconds; for the "
+                 "training rows the first call includes filling the replay past two minibatches (collection steps and "
+                 "updates), where the compiled step is traced; *compilation* is their difference; *won back after*: "
+                 "the work at the two rows' median rates after which the compiled row has saved its compilation time.\n")
+    return publish(text, out)
 
 
 def publish(text: str, out) -> str:

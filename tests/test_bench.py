@@ -60,3 +60,24 @@ def test_end_to_end_benchmark_imports_a_second_version_side_by_side():
     finally:
         for name in [m for m in sys.modules if m.startswith("is_core_copy_for_test")]:
             del sys.modules[name]
+
+
+def test_compile_cost_table_is_first_call_difference_and_break_even():
+    """The compile-cost table: compilation = compiled first call minus the eager twin's; it is won
+    back after cost / (seconds saved per unit of work) units; a compiled row that is slower: never."""
+    from is_core.bench import Case, compile_cost_table
+
+    def case(kind, scheme, seeds, variant, first, rate):
+        c = Case(kind, scheme, 3, seeds, lambda: 1.0, "x", variant=variant)
+        c.first_s, c.wall = first, [rate]
+        return c
+
+    cases = [case("update", "is", 5, "", 0.5, 10.0), case("update", "is", 5, "torch.compile", 20.5, 12.5),
+             case("end-to-end", "maddpg", 1, "", 3.0, 100.0), case("end-to-end", "maddpg", 1, "torch.compile", 13.0, 80.0),
+             case("update", "is", 1, "", 0.1, 10.0)]            # no compiled twin: no row
+    rows = [r for r in compile_cost_table(cases).splitlines() if r.startswith("| update") or r.startswith("| training")]
+    assert len(rows) == 2
+    # update, 5 seeds: 20 s of compilation; per seed-update 1/50 - 1/62.5 = 0.004 s saved -> 5,000 seed-updates
+    assert rows[0].split(" | ")[4:] == ["20.5", "0.5", "20.0", "5,000 seed-updates |"]
+    assert rows[1].split(" | ")[-2:] == ["10.0", "never |"]
+    assert compile_cost_table(cases[:1]) == ""
