@@ -110,7 +110,8 @@ def order_verdict(lo: float, hi: float) -> str:
 
 def similar_verdict(lo: float, hi: float, margin: float | None) -> str:
     """The verdict of "A performs like B" from the 95% interval of A - B and the equivalence margin
-    (``None``: unknown, so an interval that contains zero stays inconclusive)."""
+    (``None``: unknown, so an interval that contains zero stays inconclusive). An interval that
+    excludes zero is "not reproduced" even inside the margin: a difference told apart from none."""
     if lo > 0 or hi < 0:
         return "not reproduced"
     if margin is not None and -margin <= lo and hi <= margin:
