@@ -512,7 +512,10 @@ def main(argv=None) -> str:
                  "the first call of the compiled row and of its eager twin in the same process, wall seconds; for the "
                  "training rows the first call includes filling the replay past two minibatches (collection steps and "
                  "updates), where the compiled step is traced; *compilation* is their difference; *won back after*: "
-                 "the work at the two rows' median rates after which the compiled row has saved its compilation time.\n")
+                 "the work at the two rows' median rates after which the compiled row has saved its compilation time. "
+                 "The training rows are built, and their fill compiles, before any update row's first call, and a graph "
+                 "already compiled for the same shapes is reused (dynamo's cache), so an update row can show no "
+                 "compilation where the training row of its scheme and seed count compiled that update first.\n")
     return publish(text, out)
 
 
