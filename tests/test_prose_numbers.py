@@ -19,7 +19,7 @@ from is_core.experiments import load_results
 BOOK = Path(__file__).resolve().parents[1] / "book"
 SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: the schemes of the PP N=4 panel stored so far (the prose quotes each)
-PP_N4 = ("MADDPG", "DIAL", "TarMAC", "Comm-OA")
+PP_N4 = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations
@@ -41,9 +41,11 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff", "TJ-N4-v0", a, "MADDPG") for a in SIX if a not in ("IS", "MADDPG")]
         + [("final", "PP-N4-v0", lab) for lab in PP_N4]
         + [("diff", "PP-N4-v0", a, "MADDPG") for a in PP_N4 if a != "MADDPG"]
+        + [("diff", "PP-N4-v0", "IS", b) for b in PP_N4 if b not in ("IS", "MADDPG")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
                             + [("final", "PP-N4-v0", lab) for lab in PP_N4]
+                            + [("diff", "PP-N4-v0", "IS", "MADDPG")]
                             + [("diff", e, "IS", "MADDPG") for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")]
                             + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC")]),
     "experiments/fig4.md": (
