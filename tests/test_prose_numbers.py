@@ -126,3 +126,20 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     assert len(used) >= 4 and not wrong, f"the aggregate over {used} gives {wrong}, not quoted in book/reproduction.md"
     words = {4: "four", 5: "five", 6: "six"}
     assert f"Over the {words[len(used)]} complete settings" in bullet
+
+
+def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs):
+    """reproduction.md says which PP N=4 evaluations (mean over the 5 seeds) passed random actions'
+    return; recompute them from the stored runs and the environment's reference returns."""
+    from is_core.train import reference_returns
+
+    random = reference_returns("PP-N4-v0")["random"]
+    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    means = d.groupby(["label", "step"])["eval_return"].mean()
+    above = means[means > random]
+    text = (BOOK / "reproduction.md").read_text()
+    assert f"random actions {random:.1f}" in text
+    assert sorted(above.index) == [("IS", 17_500), ("TarMAC", 50_000)]
+    tarmac, is_ = above[("TarMAC", 50_000)], above[("IS", 17_500)]
+    assert f"TarMAC's last ({tarmac:.2f} at 50,000 steps)" in text
+    assert f"IS's at 17,500 steps ({is_:.2f})" in text
