@@ -21,7 +21,7 @@ from contextlib import contextmanager
 import numpy as np
 import pandas as pd
 
-from .report import final_by_seed
+from .report import at_equal_steps, final_by_seed
 
 
 #: bootstrap replications of the intervals (rliable's default is 50,000; 2,000 keep the
@@ -54,13 +54,16 @@ def score_matrices(df: pd.DataFrame, labels: Sequence[str], references: Mapping[
 
     rliable stacks a label's runs into one matrix, so a label's rows are the seeds it has on every
     one of ``envs`` (a setting stored with fewer seeds, such as a 3-seed confirmation run beside
-    5-seed runs, narrows that label to the seeds they share); no shared seed is an error."""
+    5-seed runs, narrows that label to the seeds they share); no shared seed is an error. On each
+    setting every label is scored at the same steps (:func:`is_core.report.at_equal_steps`: the
+    last evaluations up to the budget all of them reached)."""
     envs = list(envs) if envs is not None else common_settings(df, labels)
     scores: dict[str, np.ndarray] = {}
+    equal = {e: at_equal_steps(df, e, labels)[0] for e in envs}  # every label of a setting at the same steps
     for lab in labels:
         cols = []
         for e in envs:
-            x = final_by_seed(df, e, lab, last)
+            x = final_by_seed(equal[e], e, lab, last)
             if x is None:
                 raise ValueError(f"no stored run of {lab} on {e}; the settings of an aggregate must be common to all labels")
             if e not in references or not {"random", "heuristic"} <= set(references[e]):

@@ -137,7 +137,13 @@ def mean_ci95(values: Sequence[float]) -> tuple[float, float, float]:
 
 
 def learning_curves(df: pd.DataFrame, value: str = "eval_return", by: Sequence[str] = ("env", "label")) -> pd.DataFrame:
-    """Mean and 95% interval over seeds of ``value`` per step: columns ``by + [step, mean, low, high, n_seeds]``."""
+    """Mean and 95% interval over seeds of ``value`` per step: columns ``by + [step, mean, low, high, n_seeds]``.
+    A seed stored by two runs (a 3-seed run beside the 5-seed one) counts once
+    (:func:`is_core.report.one_run_per_seed`), so it does not narrow the interval."""
+    from .report import one_run_per_seed
+
+    if {"env", "label", "seed", "run"} <= set(df.columns):
+        df = one_run_per_seed(df)
     rows = []
     for keys, g in (df.groupby(list(by) + ["step"], sort=True) if len(df) else []):
         m, lo, hi = mean_ci95(g[value].tolist())

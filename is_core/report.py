@@ -7,7 +7,9 @@ Welch interval of the difference of the means over seeds (``scipy.stats``). "A b
 better), and *inconclusive* when it contains zero. "A performs like B" is *reproduced* when the
 interval lies within the equivalence margin (:data:`SIMILAR_MARGIN` of the setting's span from
 random actions to the scripted heuristic), *not reproduced* when it excludes zero, and
-*inconclusive* otherwise. A check whose run is missing is *not yet measured*.
+*inconclusive* otherwise. A check whose run is missing is *not yet measured*. Two schemes are
+always compared at equal environment steps: where one was trained longer, only its evaluations
+up to the other's last one count (:func:`at_equal_steps`).
 """
 from __future__ import annotations
 
@@ -29,6 +31,45 @@ def final_by_seed(df: pd.DataFrame, env: str, label: str, last: int = 3) -> pd.S
         return None
     steps = sorted(g["step"].unique())[-last:]
     return g[g["step"].isin(steps)].groupby("seed")["eval_return"].mean()
+
+
+def common_budget(df: pd.DataFrame, env: str, labels: Sequence[str]) -> int | None:
+    """The last evaluation step that every one of ``labels`` reached on ``env`` (the smallest of
+    their last steps); ``None`` when one of them has no run there."""
+    ends = []
+    for lab in labels:
+        g = df[(df["env"] == env) & (df["label"] == lab)]
+        if g.empty:
+            return None
+        ends.append(int(g["step"].max()))
+    return min(ends)
+
+
+def one_run_per_seed(df: pd.DataFrame) -> pd.DataFrame:
+    """Where two stored runs hold the same seed of a label on a setting (a 3-seed run beside the
+    5-seed one, a 50,000-step run beside the 100,000-step run that continued it), that seed's rows
+    of the longest run only (ties: the run with more seeds, then the first name), so that no seed
+    counts twice. ``df`` without a ``run`` column is returned as it is."""
+    if "run" not in df.columns or df.empty:
+        return df
+    keys = ["env", "label", "seed"]
+    runs = df.groupby(keys + ["run"], as_index=False).agg(end=("step", "max"))
+    runs["seeds"] = runs["run"].map(df.groupby("run")["seed"].nunique())
+    best = runs.sort_values(keys + ["end", "seeds", "run"], ascending=[True] * 3 + [False, False, True])
+    best = best.drop_duplicates(keys)[keys + ["run"]]
+    if len(best) == len(runs):
+        return df
+    return df.merge(best, on=keys + ["run"])
+
+
+def at_equal_steps(df: pd.DataFrame, env: str, labels: Sequence[str]) -> tuple[pd.DataFrame, int | None]:
+    """``labels``' rows on ``env`` (:func:`one_run_per_seed`) up to their :func:`common_budget`, and
+    that budget: comparisons are made at equal environment steps, so a run trained longer (100,000
+    steps beside a 50,000-step run) is judged on its evaluations up to the shorter run's last one,
+    not on its later ones."""
+    g = one_run_per_seed(df[(df["env"] == env) & df["label"].isin(list(labels))])
+    budget = common_budget(g, env, labels)
+    return (g if budget is None else g[g["step"] <= budget]), budget
 
 
 def final_per_seed(df: pd.DataFrame, env: str, label: str, last: int = 3) -> np.ndarray | None:
@@ -130,14 +171,27 @@ def _part(setting: str, comparison: str, d: float, lo: float, hi: float, verdict
             "budget": budget}
 
 
+def final_pair(df: pd.DataFrame, env: str, a: str, b: str, last: int = 3) -> tuple[np.ndarray | None, np.ndarray | None, int | None]:
+    """Per seed, the final performance of ``a`` and of ``b`` on ``env`` at equal steps
+    (:func:`at_equal_steps`: the last ``last`` evaluations up to the budget both reached), and that budget."""
+    g, budget = at_equal_steps(df, env, (a, b))
+    return final_per_seed(g, env, a, last), final_per_seed(g, env, b, last), budget
+
+
+def early_pair(df: pd.DataFrame, env: str, a: str, b: str) -> tuple[np.ndarray | None, np.ndarray | None, int | None]:
+    """:func:`early_per_seed` of ``a`` and of ``b`` on ``env`` over the first half of the evaluations
+    up to the budget both reached (:func:`at_equal_steps`), and that budget."""
+    g, budget = at_equal_steps(df, env, (a, b))
+    return early_per_seed(g, env, a), early_per_seed(g, env, b), budget
+
+
 def _compare(df: pd.DataFrame, env: str, a: str, b: str, last: int, judge) -> dict:
-    """``a`` against ``b`` on ``env``: both means (95% intervals), the difference with its Welch
-    interval, and the verdict ``judge(lo, hi)`` of that interval."""
-    xa, xb = final_per_seed(df, env, a, last), final_per_seed(df, env, b, last)
+    """``a`` against ``b`` on ``env`` at equal steps (:func:`final_pair`): both means (95% intervals),
+    the difference with its Welch interval, and the verdict ``judge(lo, hi)`` of that interval."""
+    xa, xb, steps = final_pair(df, env, a, b, last)
     if xa is None or xb is None:
         return _missing([n for n, x in ((a, xa), (b, xb)) if x is None])
     d, lo, hi = difference_ci(xa, xb)
-    steps = int(df[(df["env"] == env) & (df["label"] == a)]["step"].max())
     verdict = judge(lo, hi)
     return {"ours": f"{a} {_fmt(xa)} vs {b} {_fmt(xb)}; difference {d:.2f} [{lo:.2f}, {hi:.2f}] ({len(xa)}/{len(xb)} seeds, {steps:,} steps)",
             "verdict": verdict, "missing": [],
@@ -341,16 +395,16 @@ def largest_weights(w: pd.Series, top: Sequence[str], margin: float = WEIGHT_MAR
 
 
 def _slower(df: pd.DataFrame, env: str, slow: str, fast: Sequence[str]) -> dict:
-    """Mean evaluation return over the first half of the evaluations: lower for ``slow`` than each of ``fast``."""
-    xs = early_per_seed(df, env, slow)
+    """Mean evaluation return over the first half of the evaluations (up to the budget both of a
+    pair reached, :func:`early_pair`): lower for ``slow`` than each of ``fast``."""
     parts = []
     for f in fast:
-        xf = early_per_seed(df, env, f)
+        xf, xs, budget = early_pair(df, env, f, slow)
         if xs is None or xf is None:
             parts.append(_missing([slow if xs is None else f]))
             continue
         d, lo, hi = difference_ci(xf, xs)
-        half = int(df[(df["env"] == env) & (df["label"] == slow)]["step"].max()) // 2
+        half = budget // 2
         parts.append({"ours": f"{f} minus {slow} over the first half: {d:.2f} [{lo:.2f}, {hi:.2f}]",
                       "verdict": order_verdict(lo, hi), "missing": [],
                       "parts": [_part(env, f"{f} minus {slow}, first half of the evaluations", d, lo, hi, order_verdict(lo, hi),

@@ -82,3 +82,15 @@ def test_bootstrap_leaves_numpys_global_generator_as_it_was():
     np.random.seed(123)
     aggregate.iqm_table({"IS": np.arange(12.0).reshape(4, 3)}, reps=50)
     assert np.random.random() == expected
+
+
+def test_score_matrices_score_every_label_of_a_setting_at_the_same_steps():
+    """On A, IS was trained to 6,000 steps and MADDPG to 3,000: IS is scored on its evaluations up
+    to 3,000 (return 7, score 0.5), not on its later ones (return 12, score 1)."""
+    later = pd.DataFrame([{"env": "A-v0", "label": "IS", "seed": s, "step": t, "eval_return": 12.0}
+                          for s in range(3) for t in (4000, 5000, 6000)])
+    df = pd.concat([_runs({("A-v0", "IS"): [7, 7, 7], ("A-v0", "MADDPG"): [2, 2, 2]}), later], ignore_index=True)
+    scores, envs = aggregate.score_matrices(df, ["IS", "MADDPG"], REFS)
+    np.testing.assert_allclose(scores["IS"], [[0.5]] * 3)
+    scores, _ = aggregate.score_matrices(df, ["IS"], REFS)  # alone, IS is scored at its own end
+    np.testing.assert_allclose(scores["IS"], [[1.0]] * 3)

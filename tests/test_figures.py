@@ -7,6 +7,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
 
 from is_core.figures import plot_learning_curves  # noqa: E402
 
@@ -62,3 +63,16 @@ def test_no_stored_run_at_all_gives_empty_curves_and_six_empty_panels():
     assert len(fig.axes) == 6 and [a.get_title() for a in fig.axes] == envs  # the paper's 2 x 3 layout
     assert all(any(t.get_text() == "no stored run" for t in a.texts) for a in fig.axes)
     plt.close(fig)
+
+
+def test_learning_curves_count_a_seed_stored_by_two_runs_once():
+    """A 3-seed run beside the 5-seed run of the same label holds seeds 0-2 twice; the interval is
+    over the 5 seeds, as if only the 5-seed run were stored."""
+    from is_core.experiments import learning_curves, mean_ci95
+
+    values = [1.0, 4.0, 2.0, 8.0, 5.0]
+    rows = [{"env": "PP-N3-v0", "label": "MADDPG", "run": run, "seed": s, "step": 1000, "eval_return": values[s]}
+            for run, seeds in (("five", range(5)), ("three", range(3))) for s in seeds]
+    c = learning_curves(pd.DataFrame(rows))
+    assert len(c) == 1 and c["n_seeds"].iloc[0] == 5
+    assert (c["mean"].iloc[0], c["low"].iloc[0], c["high"].iloc[0]) == pytest.approx(mean_ci95(values))

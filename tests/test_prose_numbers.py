@@ -3,7 +3,8 @@
 The chapters (book/*.md) are written by hand, so a re-trained or added run could leave a sentence
 quoting an old mean or interval. Each page below lists the quantities its prose quotes; each is
 recomputed from the stored runs of the ``short`` recipe (``is_core.report``: final performance
-over the last three evaluations, 95% intervals, one decimal) and must appear on that page
+over the last three evaluations, 95% intervals, one decimal, a difference at the steps both
+schemes reached) and must appear on that page
 verbatim. When a run changes, this test names the page and the number to update.
 """
 from __future__ import annotations
@@ -75,8 +76,8 @@ def quoted_text(df, quantity: tuple) -> str:
         x = report.final_per_seed(df, env, labels[0])
         assert x is not None and len(x) == 5, f"{labels[0]} on {env}: not stored with 5 seeds"
         return report.quote(x)
-    per_seed = report.final_per_seed if kind == "diff" else report.early_per_seed
-    a, b = (per_seed(df, env, lab) for lab in labels)
+    pair = report.final_pair if kind == "diff" else report.early_pair  # at the steps both reached
+    a, b, _ = pair(df, env, *labels)
     assert a is not None and b is not None, f"{labels} on {env}: not stored"
     return report.quote_difference(a, b)
 

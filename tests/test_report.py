@@ -200,3 +200,56 @@ def test_coverage_table_says_which_settings_meet_the_bar_and_what_the_others_lac
     assert t.loc["PP-N3-v0", "bar"] == "not met: 1 scheme(s) not stored; IS not above random"
     assert t.loc["TJ-N3-v0", "fewest seeds"] == 3 and t.loc["TJ-N3-v0", "fewest steps"] == 50_000
     assert t.loc["TJ-N3-v0", "bar"] == "not met: 3 < 5 seeds; 50,000 < 100,000 steps"
+
+
+def _run_rows(run: str, label: str, seeds, steps, value, env="PP-N2-v0") -> list[dict]:
+    """Rows of one stored run: ``value(seed, step)`` as the evaluation return."""
+    return [{"env": env, "label": label, "run": run, "seed": s, "step": t, "eval_return": float(value(s, t))}
+            for s in seeds for t in steps]
+
+
+def test_two_schemes_are_compared_at_the_steps_both_reached():
+    """IS trained to 8,000 steps, MADDPG to 4,000: the verdict reads IS's evaluations up to 4,000
+    (equal to MADDPG's there), not its later ones (far above), and says so in its budget."""
+    from is_core.report import common_budget, final_pair, verdict_table
+
+    grid = range(1000, 8001, 1000)
+    df = pd.DataFrame(_run_rows("is", "IS", range(5), grid, lambda s, t: s + (0 if t <= 4000 else 100))
+                      + _run_rows("m", "MADDPG", range(5), grid[:4], lambda s, t: s + 0.5 * (s % 2)))
+    assert common_budget(df, "PP-N2-v0", ["IS", "MADDPG"]) == 4000
+    assert common_budget(df, "PP-N2-v0", ["IS", "DIAL"]) is None
+    xa, xb, budget = final_pair(df, "PP-N2-v0", "IS", "MADDPG")
+    assert budget == 4000 and xa == pytest.approx([0, 1, 2, 3, 4])        # IS's evaluations at 2,000-4,000
+    assert final_per_seed(df, "PP-N2-v0", "IS") == pytest.approx([100, 101, 102, 103, 104])  # alone: its own last ones
+    result = beats(df, "PP-N2-v0", "IS", "MADDPG")
+    assert result["verdict"] == "inconclusive" and "4,000 steps" in result["ours"]
+    assert result["parts"][0]["budget"].startswith("4,000 steps")
+    # "H=7 trains more slowly": the first half of the evaluations up to 4,000 steps for both
+    from is_core.report import _slower
+
+    slow = _slower(df, "PP-N2-v0", "MADDPG", ("IS",))
+    assert slow["parts"][0]["budget"].startswith("first 2,000 steps")
+    d = slow["parts"][0]["effect"]
+    assert d == pytest.approx(np.mean(range(5)) - np.mean([s + 0.5 * (s % 2) for s in range(5)]))
+    budgets = verdict_table(df)["budget"]
+    assert len(budgets) and budgets.str.match(r"(4,000 steps|first 2,000 steps), ").all()
+
+
+def test_a_seed_stored_by_two_runs_counts_once_from_the_longest():
+    """A 50,000-step run and the longer run that continued it hold the same seeds: the comparison
+    reads each seed once, from the longer run; of two runs of equal length (a 3-seed run beside the
+    5-seed one) the one with more seeds."""
+    from is_core.report import at_equal_steps, final_pair, one_run_per_seed
+
+    df = pd.DataFrame(_run_rows("is_short", "IS", range(3), (1000, 2000), lambda s, t: -50)      # differs: must not count
+                      + _run_rows("is_long", "IS", range(3), (1000, 2000, 3000, 4000), lambda s, t: s)
+                      + _run_rows("m3", "MADDPG", range(3), (1000, 2000, 3000, 4000), lambda s, t: 7)
+                      + _run_rows("m5", "MADDPG", range(5), (1000, 2000, 3000, 4000), lambda s, t: 1))
+    kept = one_run_per_seed(df)
+    assert set(kept["run"]) == {"is_long", "m5"} and len(kept) == 3 * 4 + 5 * 4
+    g, budget = at_equal_steps(df, "PP-N2-v0", ["IS", "MADDPG"])
+    assert budget == 4000 and not (g["eval_return"] == -50).any()
+    xa, xb, _ = final_pair(df, "PP-N2-v0", "IS", "MADDPG")
+    assert xa == pytest.approx([0, 1, 2]) and xb == pytest.approx([1] * 5)
+    bare = df.drop(columns="run")
+    assert one_run_per_seed(bare) is bare  # no run column: returned as it is
