@@ -130,7 +130,9 @@ class Case:
     wall: list = field(default_factory=list)
     cpu: list = field(default_factory=list)
     peak_wall: list = field(default_factory=list)  # the matmul peak, timed just before each timing
-    setup_s: float = 0.0          # wall seconds of the case's own preparation that compiles (end-to-end: the fill)
+    prepare: Callable[[], None] | None = None  # the case's own preparation, run by run_cases just before its first call
+    compiles: bool = False        # a torch.compile case: run_cases compiles it from scratch (its first call's cost is its own)
+    setup_s: float = 0.0          # wall seconds of ``prepare`` (end-to-end: the replay fill), set by run_cases
     first_s: float = math.nan     # wall seconds of setup plus the first call (compilation included), set by run_cases
 
     def time_once(self, sync: Callable[[], None]) -> None:
@@ -214,7 +216,8 @@ def update_cases(scheme: str, env: str, seeds_list, batch: int, device: str, ref
                 state["k"] += 1
                 return 1.0
 
-            cases.append(Case("update", scheme, n, s, run, "updates/s", flops_per_unit=flops1 * s, variant=variant))
+            cases.append(Case("update", scheme, n, s, run, "updates/s", flops_per_unit=flops1 * s, variant=variant,
+                              compiles=bool(flags.get("COMPILE_MODE"))))
     if reference is not None:
         ref = reference.ReferenceMADDPG(n, ctx1.obs_dim, ctx1.action_dim, trainer.cfg, scheme).to(device)
         ref.load_is_core(trainer.learner, 0)
@@ -236,12 +239,12 @@ def end_to_end_case(scheme: str, seeds: int, batch: int, device: str, env: str =
     flags = flags or {}
     with switches(flags):
         trainer = _filled_trainer(env, scheme, seeds, batch, device, warmup=0)
-    t0 = time.perf_counter()
-    with switches(flags):
-        while len(trainer.replay) < 2 * batch:  # fill past one batch, so every episode end trains
-            if bool(trainer.collect().any()):
-                trainer.train_updates()
-    setup_s = time.perf_counter() - t0  # a compiled variant compiles its collection step and update here
+
+    def fill(trainer=trainer):  # run_cases calls it first: a compiled variant compiles its collection step and update here
+        with switches(flags):
+            while len(trainer.replay) < 2 * batch:  # fill past one batch, so every episode end trains
+                if bool(trainer.collect().any()):
+                    trainer.train_updates()
 
     def run(trainer=trainer):
         before = trainer.step
@@ -253,7 +256,8 @@ def end_to_end_case(scheme: str, seeds: int, batch: int, device: str, env: str =
                     break
         return float((trainer.step - before) * seeds)
 
-    return Case("end-to-end", scheme, ENVS[env], seeds, run, "env-steps/s", variant=variant, setup_s=setup_s)
+    return Case("end-to-end", scheme, ENVS[env], seeds, run, "env-steps/s", variant=variant, prepare=fill,
+                compiles=bool(flags.get("COMPILE_MODE")))
 
 
 def peak_case(size: int, device: str) -> Case:
@@ -417,16 +421,47 @@ ABLATIONS = {
 }
 
 
+def _compile_from_scratch() -> None:
+    """Forget every graph compiled so far (dynamo's cache) and keep inductor from reusing compiled
+    code from disk (its FX-graph and autograd caches, warm from any earlier run on this machine):
+    the next compiled call pays what a first run on a fresh machine pays."""
+    import torch._dynamo
+    import torch._functorch.config as functorch_config
+    import torch._inductor.config as inductor_config
+
+    inductor_config.fx_graph_cache = False
+    if hasattr(functorch_config, "enable_autograd_cache"):
+        functorch_config.enable_autograd_cache = False
+    torch._dynamo.reset()
+
+
 def run_cases(cases: list[Case], peak: Case, repeats: int, seconds: float, sync) -> None:
     """Warm every case up, then ``repeats`` rounds over all cases; a short peak timing goes right
-    before each case's, so that each case has a peak measured under the same load."""
+    before each case's, so that each case has a peak measured under the same load.
+
+    The warm-up times each case's preparation and first call (``first_s``). A compiled case
+    (``compiles``) starts from scratch (:func:`_compile_from_scratch`), so its first call pays its
+    own whole compilation, not a remainder after a graph of the same shapes compiled by an earlier
+    case; the compiled cases whose graphs those resets dropped are then compiled again before any
+    timing round."""
+    reset = False
     for c in cases:  # warm-up (allocator, lazy initialisation, compilation) and iterations per timing
+        if c.compiles:
+            _compile_from_scratch()
+            reset = True
         sync()
         t0 = time.perf_counter()
+        if c.prepare is not None:
+            c.prepare()
+        c.setup_s = time.perf_counter() - t0
         c.run()
         sync()
-        c.first_s = c.setup_s + time.perf_counter() - t0
+        c.first_s = time.perf_counter() - t0
         c.calibrate(seconds, sync)
+    if reset:
+        for c in cases:
+            if c.compiles:
+                c.run()  # recompiles where a later case's reset dropped this case's graphs, outside the timings
     peak.run()
     peak.calibrate(seconds / 4, sync)
     for r in range(repeats):
@@ -449,7 +484,8 @@ def main(argv=None) -> str:
     ap.add_argument("--quick", action="store_true", help="smoke run: 2 repeats of 0.2 s, seeds 1 and 2")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="markdown file to write ('-' to skip)")
     ap.add_argument("--ablations", action="store_true",
-                    help="instead: IS on PP-N3-v0 with each switch of ABLATIONS off/on (and --compile), to ablations.md next to --out")
+                    help="instead: IS on PP-N3-v0 with each switch of ABLATIONS off/on (and --compile), to ablations.md "
+                         "next to the default --out (an --out given is used as it is)")
     ap.add_argument("--profile", action="store_true",
                     help="instead: torch.profiler tables of the IS update and of the collection step, to profile.md next to --out")
     ap.add_argument("--compile", action="store_true", help="with --ablations: also torch.compile (COMPILE_MODE='default'; minutes of compilation)")
@@ -480,7 +516,7 @@ def main(argv=None) -> str:
                 for s in seeds:
                     for flags, name in (({}, ""), ({"COMPILE_MODE": "default"}, "torch.compile")):
                         cases.append(end_to_end_case(scheme, s, 128, device, variant=name, flags=flags))
-        out = args.out.with_name("ablations.md") if str(args.out) != "-" else args.out
+        out = args.out.with_name("ablations.md") if args.out == DEFAULT_OUT else args.out  # an explicit --out is kept
     else:
         for scheme in ("maddpg", "is"):
             for env in ENVS:
@@ -513,9 +549,9 @@ def main(argv=None) -> str:
                  "training rows the first call includes filling the replay past two minibatches (collection steps and "
                  "updates), where the compiled step is traced; *compilation* is their difference; *won back after*: "
                  "the work at the two rows' median rates after which the compiled row has saved its compilation time. "
-                 "The training rows are built, and their fill compiles, before any update row's first call, and a graph "
-                 "already compiled for the same shapes is reused (dynamo's cache), so an update row can show no "
-                 "compilation where the training row of its scheme and seed count compiled that update first.\n")
+                 "Each compiled row compiles from scratch: dynamo's cache is reset and inductor's on-disk caches are off "
+                 "before its first call, so its compilation is its own whole cost (a training row's includes compiling "
+                 "its update), as on a first run on a fresh machine; a second run with the caches warm pays less.\n")
     return publish(text, out)
 
 

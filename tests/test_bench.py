@@ -81,3 +81,31 @@ def test_compile_cost_table_is_first_call_difference_and_break_even():
     assert rows[0].split(" | ")[4:] == ["20.5", "0.5", "20.0", "5,000 seed-updates |"]
     assert rows[1].split(" | ")[-2:] == ["10.0", "never |"]
     assert compile_cost_table(cases[:1]) == ""
+
+
+def test_run_cases_compiles_every_compiled_case_from_scratch_before_its_first_call(monkeypatch):
+    """The warm-up: each case's preparation runs just before its first call (both in ``first_s``);
+    before a compiled case the compile caches are reset, so no case's first call reuses a graph an
+    earlier case compiled; the compiled cases run once more after the warm-up (their graphs dropped
+    by later resets), before any timing; the eager cases are not reset for."""
+    from is_core import bench
+    from is_core.bench import Case, run_cases
+
+    log = []
+    monkeypatch.setattr(bench, "_compile_from_scratch", lambda: log.append("reset"))
+
+    def case(name, compiles, prepare=True):
+        c = Case("update", name, 3, 1, lambda: log.append(name) or 1.0, "x", compiles=compiles,
+                 prepare=(lambda: log.append(f"prepare {name}")) if prepare else None)
+        c.calibrate = lambda seconds, sync, name=name: log.append(f"calibrate {name}")
+        c.time_once = lambda sync, c=c: c.wall.append(1.0)
+        return c
+
+    cases = [case("eager", False), case("compiled-a", True), case("compiled-b", True, prepare=False)]
+    peak = Case("matmul peak", "-", 8, 1, lambda: 1.0, "FLOP/s")
+    run_cases(cases, peak, repeats=1, seconds=0.01, sync=lambda: None)
+    assert log == ["prepare eager", "eager", "calibrate eager",
+                   "reset", "prepare compiled-a", "compiled-a", "calibrate compiled-a",
+                   "reset", "compiled-b", "calibrate compiled-b",
+                   "compiled-a", "compiled-b"]                      # recompiled before the rounds
+    assert all(c.first_s >= c.setup_s >= 0 for c in cases) and cases[2].setup_s < 0.01  # nothing to prepare
