@@ -294,17 +294,38 @@ def book_reads_weights(cfg: TrainConfig) -> bool:
     return cfg.env in WEIGHTS_ON_EVERY_RUN or (cfg.scheme == "is" and cfg.horizon == 5 and cfg.attention)
 
 
+def supersedes(longer: TrainConfig, shorter: TrainConfig) -> bool:
+    """Whether run ``longer`` makes run ``shorter`` redundant for the book's pages that evaluate
+    weights: the same setting, scheme variant and recipe, every seed of ``shorter`` among its seeds,
+    and more steps (a 100,000-step run beside the 50,000-step run it continued)."""
+    return (longer.total_steps > shorter.total_steps and set(shorter.seeds) <= set(longer.seeds)
+            and (longer.env, longer.scheme, longer.horizon, longer.attention, recipe_name(longer))
+            == (shorter.env, shorter.scheme, shorter.horizon, shorter.attention, recipe_name(shorter)))
+
+
+def weights_kept(runs: Iterable[Path]) -> dict[str, bool]:
+    """For each finished run folder of ``runs``: does ``book/results`` keep its ``weights.pt``?
+    Where :func:`book_reads_weights`, unless a longer stored run :func:`supersedes` it (the pages
+    evaluate the longest run of a variant, and two copies of its networks would double the
+    weight the book carries in git)."""
+    configs = {Path(r).name: load_config(r) for r in runs}
+    return {name: book_reads_weights(cfg) and not any(supersedes(other, cfg) for other in configs.values())
+            for name, cfg in configs.items()}
+
+
 def store_runs(results: str | Path, keep: str | Path, dry_run: bool = False) -> list[dict]:
     """Prepare the finished runs below ``results`` for git: move each ``checkpoint.pt``, and each
-    ``weights.pt`` that :func:`book_reads_weights` says no page reads, to ``keep/<run>/`` (a
+    ``weights.pt`` that no page reads (:func:`weights_kept`), to ``keep/<run>/`` (a
     git-ignored folder; a checkpoint there continues the run once moved back). Unfinished runs are
     left alone. Returns one row per file moved (``run``, ``file``, ``to``); ``dry_run`` moves nothing."""
     import shutil
 
     results, keep = resolve_results(results), Path(keep)
     moved = []
-    for run in find_runs_complete(results):
-        names = ["checkpoint.pt"] + ([] if book_reads_weights(load_config(run)) else ["weights.pt"])
+    finished = find_runs_complete(results)
+    kept = weights_kept(finished)
+    for run in finished:
+        names = ["checkpoint.pt"] + ([] if kept[run.name] else ["weights.pt"])
         for name in names:
             src = run / name
             if not src.exists():

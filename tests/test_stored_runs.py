@@ -57,13 +57,15 @@ def test_a_stored_run_evaluates_to_the_return_it_logged(scheme, run):
 
 def test_stored_runs_keep_their_weights_exactly_where_a_page_of_the_book_reads_them():
     """`python -m is_core store` was run before each commit: every finished run's weights.pt is
-    there iff :func:`book_reads_weights` (PP-N2 runs, IS with H=5 and attention), so every page
-    that evaluates a stored run finds its weights and nothing else takes space in git."""
-    from is_core.experiments import book_reads_weights, find_runs_complete
+    there iff :func:`weights_kept` (PP-N2 runs, IS with H=5 and attention, unless a longer run of
+    the same variant supersedes them), so every page that evaluates a stored run finds its weights
+    and nothing else takes space in git."""
+    from is_core.experiments import find_runs_complete, weights_kept
 
     runs = find_runs_complete(RESULTS)
     assert runs
-    wrong = [r.name for r in runs if (r / "weights.pt").exists() != book_reads_weights(load_config(r))]
+    kept = weights_kept(runs)
+    wrong = [r.name for r in runs if (r / "weights.pt").exists() != kept[r.name]]
     assert not wrong, f"run `python -m is_core store` (weights where no page reads them, or missing): {wrong}"
     kept = {(load_config(r).env, load_config(r).scheme) for r in runs if (r / "weights.pt").exists()}
     assert {s for e, s in kept if e == "PP-N2-v0"} >= {"maddpg", "dial", "tarmac", "comm_oa", "atoc", "is", "maddpg_p"}
@@ -73,11 +75,11 @@ def _fake_run(root: Path, env: str, scheme: str, steps: int, total: int, **kw) -
     from is_core.config import preset
     from is_core.runs import write_config, write_metrics
 
-    cfg = preset("smoke", env=env, scheme=scheme, seeds=(0,), total_steps=total, **kw).resolve()
-    run = root / f"{env}__{scheme}__{kw}"
+    cfg = preset("smoke", **{"env": env, "scheme": scheme, "seeds": (0,), "total_steps": total, **kw}).resolve()
+    run = root / f"{env}__{scheme}__{total}__{kw}"
     run.mkdir(parents=True)
     write_config(run, cfg, {})
-    write_metrics(run, [{"step": steps, "seed": 0, "scheme": scheme, "env": env, "eval_return": 1.0}])
+    write_metrics(run, [{"step": steps, "seed": s, "scheme": scheme, "env": env, "eval_return": 1.0} for s in cfg.seeds])
     for name in ("weights.pt", "checkpoint.pt"):
         (run / name).write_bytes(name.encode())
     return run
@@ -105,3 +107,23 @@ def test_store_moves_checkpoints_and_the_weights_no_page_reads(tmp_path, capsys)
     (h7 / "checkpoint.pt").write_bytes(b"new")
     with pytest.raises(FileExistsError, match="exists already"):
         store_runs(res, keep)
+
+
+def test_store_moves_the_weights_of_a_run_a_longer_one_supersedes(tmp_path):
+    """IS on PP-N3 at 100 and at 200 steps (the longer one continued it): only the longer keeps its
+    weights; a longer run with other seeds, another horizon or another recipe supersedes nothing."""
+    from is_core.config import preset
+    from is_core.experiments import store_runs, supersedes
+
+    res, keep = tmp_path / "results", tmp_path / "keep"
+    short = _fake_run(res, "PP-N3-v0", "is", 100, 100)
+    long = _fake_run(res, "PP-N3-v0", "is", 200, 200)
+    other_seed = _fake_run(res, "PP-N2-v0", "is", 100, 100, seeds=(1,))
+    _fake_run(res, "PP-N2-v0", "is", 200, 200, seeds=(0,))   # seed 0 only: not seed 1's run
+    store_runs(res, keep)
+    assert (long / "weights.pt").exists() and not (short / "weights.pt").exists()
+    assert (keep / short.name / "weights.pt").exists() and (other_seed / "weights.pt").exists()
+    a = preset("smoke", env="PP-N3-v0", scheme="is", seeds=(0, 1), total_steps=200)
+    b = a.replace(total_steps=100, seeds=(1,))
+    assert supersedes(a, b) and not supersedes(b, a) and not supersedes(a, a)
+    assert not supersedes(a.replace(horizon=7), b) and not supersedes(a.replace(action_reg=1e-3), b)
