@@ -241,13 +241,21 @@ def load_results(root: str | Path, recipe: str | None = None) -> pd.DataFrame:
 TABLE1_NAMES = {"PP-N3-v0": "Fully observable PP (N=3)", "PP-N3-PO-v0": "Partially observable PP (N=3)"}
 
 
+def longest_run(df: pd.DataFrame, label: str) -> pd.Series:
+    """Per environment (the index), the run folder of ``label`` in ``df`` that reached the most
+    steps (ties: the first name)."""
+    ends = df[df["label"] == label].groupby(["env", "run"], as_index=False)["step"].max()
+    return ends.sort_values(["env", "step", "run"], ascending=[True, False, True]).groupby("env")["run"].first()
+
+
 def table1_weights(root: str | Path, df: pd.DataFrame, episodes: int = 10) -> pd.DataFrame:
-    """Our Table 1: the averaged attention weights of the IS runs in ``df`` (one row per environment)."""
+    """Our Table 1: the averaged attention weights of the IS runs in ``df`` (one row per environment:
+    its longest run, the one whose weights :func:`weights_kept` keeps)."""
     from .train import evaluate, load_learner
 
     root = resolve_results(root)
     weights = {}
-    runs = df[df["label"] == "IS"].groupby("env")["run"].first()
+    runs = longest_run(df, "IS")
     for env, run in runs.items():
         learner, cfg = load_learner(root / run)
         record = evaluate(learner, env, cfg.seeds, episodes, cfg.eval_seed, record=True)

@@ -127,3 +127,15 @@ def test_store_moves_the_weights_of_a_run_a_longer_one_supersedes(tmp_path):
     b = a.replace(total_steps=100, seeds=(1,))
     assert supersedes(a, b) and not supersedes(b, a) and not supersedes(a, a)
     assert not supersedes(a.replace(horizon=7), b) and not supersedes(a.replace(action_reg=1e-3), b)
+
+
+def test_table1_reads_the_longest_is_run_of_each_setting():
+    """Table 1 evaluates one IS run per setting: the one that reached the most steps, whose weights
+    the store keeps, whatever the order of the folders."""
+    import pandas as pd
+
+    from is_core.experiments import longest_run
+
+    df = pd.DataFrame({"env": ["A"] * 4 + ["B"] * 2, "label": ["IS", "IS", "IS", "MADDPG", "IS", "IS"],
+                       "run": ["a50", "a100", "a100", "m", "b1", "b2"], "step": [50, 50, 100, 300, 10, 10]})
+    assert longest_run(df, "IS").to_dict() == {"A": "a100", "B": "b1"}
