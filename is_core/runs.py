@@ -22,9 +22,12 @@ import torch
 from .config import TrainConfig
 
 METRIC_COLUMNS = ["step", "seed", "scheme", "env", "eval_return", "train_return", "critic_loss", "actor_loss",
-                  "auxiliary_loss", "q_mean", "actor_grad_norm", "action_saturation", "pre_tanh_abs", "updates", "env_steps_per_s", "wall_time_s"]
-#: columns that depend on the machine's speed, not on the computation
-TIMING_COLUMNS = ["env_steps_per_s", "wall_time_s"]
+                  "auxiliary_loss", "q_mean", "actor_grad_norm", "action_saturation", "pre_tanh_abs", "updates", "env_steps_per_s", "wall_time_s",
+                  "cpu_time_s"]
+#: columns that depend on the machine's speed, not on the computation: ``wall_time_s`` and
+#: ``cpu_time_s`` are the run's training time so far (evaluations left out) on the clock and in
+#: the training process's CPU seconds, which another job on the machine's other cores barely moves
+TIMING_COLUMNS = ["env_steps_per_s", "wall_time_s", "cpu_time_s"]
 
 
 def git_commit(path: str | Path = ".") -> str | None:

@@ -315,23 +315,38 @@ def measured_rate(job: Job, results: str | Path, rates: "pd.DataFrame | None" = 
 
 def run_rates(df) -> "pd.DataFrame":
     """One row per run of ``df`` (metrics of :func:`is_core.runs.load_all_metrics`): ``run``, ``scheme``,
-    ``variant`` (the legend label, :func:`is_core.experiments.variant_label`), ``recipe``, ``env``
-    and ``rate``, the environment steps over all seeds per second of the whole run (last step x
-    seeds / total wall time). The whole run, not the logged per-interval rate: the random warm-up
-    without updates runs several times faster than the rest. A ``df`` that is already such a
-    table (it has a ``rate`` column) is returned as it is."""
+    ``variant`` (the legend label, :func:`is_core.experiments.variant_label`), ``recipe``, ``env``,
+    ``rate``, the environment steps over all seeds per second of the whole run (last step x seeds
+    / the run's training time), and ``clock``, which time that is: ``cpu`` (the training process's
+    CPU seconds, ``cpu_time_s``, logged since round 2's last sessions: what the dry run's CPU hours
+    estimate, barely moved by other jobs on the machine) where the run logged it for its whole
+    length, else ``wall`` (``wall_time_s``, which a busy machine inflates). The whole run, not the
+    logged per-interval rate: the random warm-up without updates runs several times faster than
+    the rest. A ``df`` that is already such a table (it has a ``rate`` column) is returned as it is."""
+    import math
+
     import pandas as pd
 
     from .experiments import variant_label
 
-    cols = ["run", "scheme", "variant", "recipe", "env", "rate"]
+    cols = ["run", "scheme", "variant", "recipe", "env", "rate", "clock"]
     if "rate" in getattr(df, "columns", ()):  # already rates
         return df
-    rows = [{"run": name, "scheme": g["scheme"].iloc[0], "recipe": g["recipe"].iloc[0], "env": g["env"].iloc[0],
-             "variant": variant_label(g["scheme"].iloc[0], int(g["horizon"].iloc[0]), bool(g["attention"].iloc[0]))
-             if {"horizon", "attention"} <= set(g.columns) else g["scheme"].iloc[0],
-             "rate": g["step"].max() * g["seed"].nunique() / g["wall_time_s"].max()}
-            for name, g in df.groupby("run") if g["wall_time_s"].max() > 0] if len(df) else []
+
+    def seconds(g) -> tuple[float, str]:
+        last = g[g["step"] == g["step"].max()]
+        cpu = float(last["cpu_time_s"].max()) if "cpu_time_s" in g.columns else math.nan
+        return (cpu, "cpu") if math.isfinite(cpu) and cpu > 0 else (float(g["wall_time_s"].max()), "wall")
+
+    rows = []
+    for name, g in (df.groupby("run") if len(df) else []):
+        secs, clock = seconds(g)
+        if not secs > 0:
+            continue
+        rows.append({"run": name, "scheme": g["scheme"].iloc[0], "recipe": g["recipe"].iloc[0], "env": g["env"].iloc[0],
+                     "variant": variant_label(g["scheme"].iloc[0], int(g["horizon"].iloc[0]), bool(g["attention"].iloc[0]))
+                     if {"horizon", "attention"} <= set(g.columns) else g["scheme"].iloc[0],
+                     "rate": g["step"].max() * g["seed"].nunique() / secs, "clock": clock})
     return pd.DataFrame(rows, columns=cols)
 
 

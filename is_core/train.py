@@ -117,6 +117,7 @@ class Trainer:
         self.collector = Collector(cfg, self.envs, self.replay, self._policy, self._send, self.learner.scheme.message_dim,
                                    self.noise_gens, self.device, self._add_returns)
         self.wall_time = 0.0
+        self.cpu_time = 0.0  # this process's CPU seconds of training (NaN when resumed from a checkpoint without it)
         if self.run_dir is not None:
             has_run = (self.run_dir / "config.json").exists()
             if resume:
@@ -143,7 +144,7 @@ class Trainer:
             "optimizers": {k: o.state_dict() for k, o in self.learner.optimizers().items()},
             "replay": self.replay.state_dict(),
             "envs": self.envs.get_state(),
-            "loop": {**self.collector.state(), "updates": self.updates, "wall_time": self.wall_time},
+            "loop": {**self.collector.state(), "updates": self.updates, "wall_time": self.wall_time, "cpu_time": self.cpu_time},
             "acc": self.acc,
             "generators": {"noise": [g.get_state() for g in self.noise_gens], "sample": [g.get_state() for g in self.sample_gens]},
             "metrics": self.metrics,
@@ -159,6 +160,7 @@ class Trainer:
         self.envs.set_state(state["envs"])
         self.collector.load_state(state["loop"])
         self.updates, self.wall_time = state["loop"]["updates"], state["loop"]["wall_time"]
+        self.cpu_time = state["loop"].get("cpu_time", math.nan)  # a checkpoint of an older version did not count it
         self.acc = state["acc"]
         for g, st in zip(self.noise_gens, state["generators"]["noise"]):
             g.set_state(st)
@@ -227,7 +229,7 @@ class Trainer:
         from .tblog import make_loggers
 
         loggers = make_loggers(self.log, self.run_dir, start=len(self.metrics))
-        t0, steps0 = time.perf_counter(), self.step
+        t0, c0, steps0 = time.perf_counter(), time.process_time(), self.step
         while self.step < cfg.total_steps:
             before = self.step
             self.collect()
@@ -238,6 +240,7 @@ class Trainer:
             if self.step // cfg.eval_every > before // cfg.eval_every:
                 now = time.perf_counter()
                 self.wall_time += now - t0
+                self.cpu_time += time.process_time() - c0
                 rate = (self.step - steps0) * len(cfg.seeds) / max(now - t0, 1e-9)
                 last_eval_return = self._evaluate_and_log(rate)
                 if self.run_dir is not None:
@@ -246,7 +249,7 @@ class Trainer:
                         lg.write(self.metrics)
                     if self.step // cfg.checkpoint_every > before // cfg.checkpoint_every or self.step >= cfg.total_steps:
                         save_checkpoint(self.run_dir, self.state_dict())
-                t0, steps0 = time.perf_counter(), self.step
+                t0, c0, steps0 = time.perf_counter(), time.process_time(), self.step
                 if bar is not None:
                     bar.set_postfix(eval_return=f"{last_eval_return:.2f}", saturation=f"{self.last_saturation:.2f}", steps_per_s=f"{rate:.0f}")
         if bar is not None:
@@ -277,6 +280,7 @@ class Trainer:
                 "actor_grad_norm": float(acc["actor_grad_norm"][i]) / n if n and "actor_grad_norm" in acc else math.nan,
                 "action_saturation": float(res["action_saturation"][i]), "pre_tanh_abs": float(res["pre_tanh_abs"][i]),
                 "updates": self.updates, "env_steps_per_s": env_steps_per_s, "wall_time_s": self.wall_time,
+                "cpu_time_s": self.cpu_time,
             })
         self._reset_accumulators()
         self.last_saturation = float(res["action_saturation"].mean())

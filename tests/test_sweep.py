@@ -347,3 +347,20 @@ def test_the_estimate_rate_prefers_runs_of_the_same_environment():
     assert pick_rate(df, "is", "book", "CN-N3-v0") == pytest.approx(130.0)  # any run of the scheme
     assert pick_rate(df, "dial", "short", "PP-N2-v0") is None
     assert pick_rate(df.iloc[:0], "is", "short", "PP-N2-v0") is None
+
+
+def test_run_rates_read_the_cpu_time_where_the_run_logged_it():
+    """A run that logged ``cpu_time_s`` to its end is timed by it (what a busy machine barely moves);
+    one that did not, or whose resumed part lacks it (NaN), by its wall time."""
+    from is_core.sweep import run_rates
+
+    def run(name, wall, cpu):
+        return pd.DataFrame({"run": name, "scheme": "is", "recipe": "short", "env": "PP-N2-v0", "seed": [0, 1, 0, 1],
+                             "step": [1000, 1000, 2000, 2000], "wall_time_s": [1.0, 1.0, wall, wall],
+                             "cpu_time_s": [0.5, 0.5, cpu, cpu]})
+
+    r = run_rates(pd.concat([run("busy", 40.0, 20.0), run("old", 40.0, float("nan"))])).set_index("run")
+    assert r.loc["busy", "rate"] == pytest.approx(4000 / 20.0) and r.loc["busy", "clock"] == "cpu"
+    assert r.loc["old", "rate"] == pytest.approx(4000 / 40.0) and r.loc["old", "clock"] == "wall"
+    legacy = run("legacy", 40.0, 1.0).drop(columns="cpu_time_s")  # metrics written before the column existed
+    assert run_rates(legacy)["clock"].tolist() == ["wall"]

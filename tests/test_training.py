@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -84,6 +85,9 @@ def test_killed_run_resumes_to_the_same_metrics(tmp_path):
     a = load_metrics(full).drop(columns=TIMING_COLUMNS)
     b = load_metrics(killed).drop(columns=TIMING_COLUMNS)
     pd.testing.assert_frame_equal(a, b)
+    # the training time kept in the checkpoint goes on counting after the resume: it grows, on both clocks
+    times = load_metrics(killed).groupby("step")[["wall_time_s", "cpu_time_s"]].max()
+    assert times.notna().all().all() and (times.diff().iloc[1:] > 0).all().all()
 
 
 @pytest.mark.parametrize("args, message", [
@@ -204,3 +208,20 @@ def test_train_help_prints_each_default_once(capsys):
 
     assert "(default: None)" not in text and not re.search(r"\(default [^)]*\) \(default", text)  # argparse's own no longer added
     assert text.count("(default 0.15)") == 1  # exploration_sigma
+
+
+def test_the_cpu_time_of_training_is_logged_and_a_checkpoint_without_it_gives_nan():
+    """``cpu_time_s``: the training process's CPU seconds so far, evaluations left out (as
+    ``wall_time_s``); a checkpoint written before it was counted resumes with NaN, not with a count
+    that starts again at the resume (which would make the run look faster than it was)."""
+    cfg = preset("tiny", scheme="maddpg", **{**SMALL, "total_steps": 1000})
+    trainer = Trainer(cfg)
+    trainer.run()
+    df = pd.DataFrame(trainer.metrics)
+    last = df[df["step"] == 1000]
+    assert (last["cpu_time_s"] > 0).all() and (df.groupby("step")["cpu_time_s"].max().diff().iloc[1:] > 0).all()
+    state = trainer.state_dict()
+    del state["loop"]["cpu_time"]
+    again = Trainer(cfg)
+    again.load(state)
+    assert math.isnan(again.cpu_time) and again.wall_time == trainer.wall_time
