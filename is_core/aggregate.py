@@ -6,6 +6,11 @@ runs and settings together, with stratified bootstrap intervals (runs resampled 
 setting), and the probability that one algorithm improves on another (Mann-Whitney per
 setting, averaged over settings).
 
+The stratified bootstrap is rliable's (``library.get_interval_estimates``); the two statistics it
+resamples are rliable's definitions (:func:`iqm`, :func:`probability_of_improvement`), computed
+without scipy's per-call overhead, which made one aggregate view take minutes; a test checks them
+equal to ``rliable.metrics``' own to the last bit.
+
 Here a run's score on a setting is its final performance (per seed, the mean evaluation return
 over the last evaluations, as in :mod:`is_core.report`) normalised between the two references
 of that setting's evaluation episodes: random actions map to 0 and the scripted heuristic to 1.
@@ -99,13 +104,42 @@ def _rliable():
     return rly, metrics
 
 
+def iqm(scores: np.ndarray) -> float:
+    """rliable's ``metrics.aggregate_iqm`` (scipy's ``trim_mean`` with 25% cut at each end, over
+    every run and setting) by the same operations (a partition around the cut points, then the
+    mean of the middle), without scipy's per-call argument handling: equal to it bit for bit
+    (``tests/test_aggregate.py``) and many times faster inside a bootstrap of thousands of draws."""
+    a = np.asarray(scores, dtype=float).ravel()
+    low = int(0.25 * a.size)
+    high = a.size - low
+    return float(np.mean(np.partition(a, (low, high - 1))[low:high]))
+
+
+def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
+    """rliable's ``metrics.probability_of_improvement``: per setting (column), the Mann-Whitney U
+    statistic of ``x`` over ``y`` divided by the number of pairs, i.e. the share of pairs with
+    x > y plus half the ties (0.5 where the two columns are equal), averaged over settings. The U
+    statistic counted directly, as the same half-integers scipy's ranks give, so the result equals
+    rliable's bit for bit (``tests/test_aggregate.py``) at a fraction of the time."""
+    x, y = np.asarray(scores_x, dtype=float), np.asarray(scores_y, dtype=float)
+    per_task = []
+    for k in range(x.shape[1]):
+        if np.array_equal(x[:, k], y[:, k]):
+            per_task.append(0.5)
+            continue
+        xi, yj = x[:, k][:, None], y[:, k][None, :]
+        u = float(np.count_nonzero(xi > yj)) + 0.5 * float(np.count_nonzero(xi == yj))
+        per_task.append(u / (x.shape[0] * y.shape[0]))
+    return float(np.mean(per_task))
+
+
 def iqm_table(scores: Mapping[str, np.ndarray], reps: int = REPS, seed: int = BOOTSTRAP_SEED) -> pd.DataFrame:
     """Per label: the IQM of its normalised scores over runs and settings, with rliable's 95%
     stratified bootstrap interval (percentile method). Columns ``label, iqm, low, high, runs, settings``."""
-    rly, metrics = _rliable()
+    rly, _ = _rliable()
     with _seeded(seed) as rs:
         point, interval = rly.get_interval_estimates(
-            dict(scores), lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps, random_state=rs)
+            dict(scores), lambda x: np.array([iqm(x)]), reps=reps, random_state=rs)
     return pd.DataFrame([{"label": lab, "iqm": float(point[lab][0]), "low": float(interval[lab][0][0]),
                           "high": float(interval[lab][1][0]), "runs": int(s.shape[0]), "settings": int(s.shape[1])}
                          for lab, s in scores.items()])
@@ -117,12 +151,12 @@ def improvement_table(scores: Mapping[str, np.ndarray], over: str = "IS", reps: 
     setting (averaged over settings), with rliable's 95% stratified bootstrap interval.
     0.5 means no difference; an interval above 0.5 is a reliable improvement.
     Columns ``over, baseline, probability, low, high``."""
-    rly, metrics = _rliable()
+    rly, _ = _rliable()
     pairs = {f"{over},{b}": (scores[over], scores[b]) for b in scores if b != over}
     if not pairs:
         return pd.DataFrame(columns=["over", "baseline", "probability", "low", "high"])
     with _seeded(seed) as rs:
-        point, interval = rly.get_interval_estimates(pairs, metrics.probability_of_improvement, reps=reps, random_state=rs)
+        point, interval = rly.get_interval_estimates(pairs, probability_of_improvement, reps=reps, random_state=rs)
     return pd.DataFrame([{"over": over, "baseline": k.split(",", 1)[1], "probability": float(point[k]),
                           "low": float(np.ravel(interval[k])[0]), "high": float(np.ravel(interval[k])[1])} for k in pairs])
 

@@ -94,3 +94,25 @@ def test_score_matrices_score_every_label_of_a_setting_at_the_same_steps():
     np.testing.assert_allclose(scores["IS"], [[0.5]] * 3)
     scores, _ = aggregate.score_matrices(df, ["IS"], REFS)  # alone, IS is scored at its own end
     np.testing.assert_allclose(scores["IS"], [[1.0]] * 3)
+
+
+def test_the_two_statistics_equal_rliables_own_to_the_last_bit():
+    """aggregate.iqm and aggregate.probability_of_improvement are rliable's metrics without scipy's
+    per-call overhead: on random score matrices, with ties, equal columns and odd sizes, they
+    give exactly rliable.metrics' values (==, not approx)."""
+    from rliable import metrics
+
+    rng = np.random.default_rng(0)
+    cases = []
+    for runs_x, runs_y, tasks in ((5, 5, 6), (3, 5, 1), (7, 4, 3), (1, 2, 2)):
+        x = rng.normal(size=(runs_x, tasks))
+        y = rng.normal(size=(runs_y, tasks))
+        cases.append((x, y))
+        cases.append((np.round(x, 1), np.round(y, 1)))                 # many ties
+    same = rng.normal(size=(5, 3))
+    cases.append((same, same.copy()))                                  # equal columns: 0.5 each
+    for x, y in cases:
+        assert aggregate.iqm(x) == metrics.aggregate_iqm(x)
+        assert aggregate.probability_of_improvement(x, y) == metrics.probability_of_improvement(x, y)
+    assert aggregate.probability_of_improvement(same, same) == 0.5
+    assert aggregate.probability_of_improvement(np.array([[2.0], [3.0]]), np.array([[1.0], [2.0]])) == 0.875  # 3.5 of 4 pairs
