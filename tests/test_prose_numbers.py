@@ -43,6 +43,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final", "PP-N4-v0", lab) for lab in PP_N4]
         + [("diff", "PP-N4-v0", a, "MADDPG") for a in PP_N4 if a != "MADDPG"]
         + [("diff", "PP-N4-v0", "IS", b) for b in PP_N4 if b not in ("IS", "MADDPG")]
+        + [("final", "PP-N4-v0", "IS (H=3)"), ("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
                             + [("final", "PP-N4-v0", lab) for lab in PP_N4]
@@ -55,6 +56,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
+        + [("final", "PP-N4-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS")] + [("diff", "PP-N4-v0", "IS (H=3)", "MADDPG")]
     ),
     "experiments/fig6.md": (
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
@@ -140,7 +142,12 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     above = means[means > random]
     text = (BOOK / "reproduction.md").read_text()
     assert f"random actions {random:.1f}" in text
-    assert sorted(above.index) == [("IS", 17_500), ("TarMAC", 50_000)]
+    fig3 = above[above.index.get_level_values("label").isin(SIX)]
+    assert sorted(fig3.index) == [("IS", 17_500), ("TarMAC", 50_000)]
     tarmac, is_ = above[("TarMAC", 50_000)], above[("IS", 17_500)]
     assert f"TarMAC's last ({tarmac:.2f} at 50,000 steps)" in text
     assert f"IS's at 17,500 steps ({is_:.2f})" in text
+    # Fig. 4's bullet: IS with H=3 on the same setting
+    h3 = above[above.index.get_level_values("label") == "IS (H=3)"]
+    assert sorted(h3.index) == [("IS (H=3)", 12_500), ("IS (H=3)", 42_500)]
+    assert f"{h3.iloc[0]:.2f} at 12,500 steps and {h3.iloc[1]:.2f} at 42,500" in text
