@@ -19,8 +19,8 @@ from is_core.experiments import load_results
 
 BOOK = Path(__file__).resolve().parents[1] / "book"
 SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
-#: the schemes of the PP N=4 panel stored so far (the prose quotes each)
-PP_N4 = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
+#: the schemes of the PP N=4 panel (the prose quotes each)
+PP_N4 = SIX
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations
@@ -129,6 +129,13 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     assert len(used) >= 4 and not wrong, f"the aggregate over {used} gives {wrong}, not quoted in book/reproduction.md"
     words = {4: "four", 5: "five", 6: "six"}
     assert f"Over the {words[len(used)]} complete settings" in bullet
+    # the bullet's reading of PP N=4's share: IS's probability of improvement over MADDPG on that setting alone
+    from is_core.aggregate import probability_of_improvement, score_matrices
+
+    scores, envs = score_matrices(short_runs, SIX, refs)
+    k = envs.index("PP-N4-v0")
+    p4 = probability_of_improvement(scores["IS"][:, [k]], scores["MADDPG"][:, [k]])
+    assert f"beats one of MADDPG in {p4:.0%} of the pairs there" in bullet
 
 
 def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs):
@@ -143,10 +150,20 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     text = (BOOK / "reproduction.md").read_text()
     assert f"random actions {random:.1f}" in text
     fig3 = above[above.index.get_level_values("label").isin(SIX)]
-    assert sorted(fig3.index) == [("IS", 17_500), ("TarMAC", 50_000)]
+    assert sorted(fig3.index) == [("ATOC", 22_500), ("ATOC", 42_500), ("IS", 17_500), ("TarMAC", 50_000)]
     tarmac, is_ = above[("TarMAC", 50_000)], above[("IS", 17_500)]
     assert f"TarMAC's last ({tarmac:.2f} at 50,000 steps)" in text
     assert f"IS's at 17,500 steps ({is_:.2f})" in text
+    assert f"ATOC's at 22,500 and 42,500 steps ({above[('ATOC', 22_500)]:.2f} and {above[('ATOC', 42_500)]:.2f})" in text
+    # the critics' mean Q at 12,500 and at 50,000 steps, lowest and highest over the six schemes
+    q = d[d["label"].isin(SIX)].groupby(["step", "label"])["q_mean"].mean()
+    assert f"from {q[12_500].min():.2f}-{q[12_500].max():.2f} at 12,500 steps to {q[50_000].min():.2f}-{q[50_000].max():.2f} at 50,000" in text
+    # beside it, the authors' own code on PP N=2 at 80,000 steps (../shared/anchors, copied into the package's data)
+    from is_core import parity
+
+    auth = parity.load_anchors().set_index(["step", "seed"]).loc[80_000]
+    assert (f"their mean $Q$ {auth.loc[0, 'q_mean']:.1f} and {auth.loc[1, 'q_mean']:.1f} at 80,000 steps with test returns of "
+            f"{auth.loc[0, 'eval_return']:.1f} and {auth.loc[1, 'eval_return']:.1f}") in text
     # Fig. 4's bullet: IS with H=3 on the same setting
     h3 = above[above.index.get_level_values("label") == "IS (H=3)"]
     assert sorted(h3.index) == [("IS (H=3)", 12_500), ("IS (H=3)", 42_500)]
