@@ -22,8 +22,8 @@ COMPARED = ["step", "seed", "eval_return", "train_return", "critic_loss", "actor
 
 
 def _job(tmp_path, name="a", scheme="maddpg", **kw) -> sweep.Job:
-    cfg = preset("smoke", env="PP-N2-v0", scheme=scheme, seeds=(0, 1), total_steps=1000, warmup_steps=300, eval_every=250,
-                 checkpoint_every=250, progress=False, threads=1, **kw).resolve()
+    cfg = preset("smoke", **{"env": "PP-N2-v0", "scheme": scheme, "seeds": (0, 1), "total_steps": 1000, "warmup_steps": 300,
+                             "eval_every": 250, "checkpoint_every": 250, "progress": False, "threads": 1, **kw}).resolve()
     return sweep.Job("test", cfg, tmp_path / name)
 
 
@@ -233,6 +233,35 @@ def test_ray_backend_runs_a_real_sweep_on_a_local_instance(tmp_path):
     pd.testing.assert_frame_equal(load_metrics(ref.run_dir)[COMPARED], load_metrics(part.run_dir)[COMPARED])
     pd.testing.assert_frame_equal(load_metrics(fresh_ref.run_dir)[COMPARED], load_metrics(fresh.run_dir)[COMPARED])
     assert not any(p.suffix == ".lock" for p in tmp_path.iterdir())
+
+
+def test_a_ray_task_whose_worker_is_killed_is_retried_and_ends_with_the_same_metrics(tmp_path):
+    """SIGKILL the Ray worker that trains a job (its pid is in the run's lock file) once the first
+    checkpoint is written: Ray retries the task (``max_retries``), the retry takes over the dead
+    worker's stale lock and resumes from the checkpoint, and the run ends with the metrics of an
+    uninterrupted one."""
+    import threading
+
+    ref = _job(tmp_path, "ref", total_steps=1500)
+    Trainer(ref.config, ref.run_dir).run()
+    job = _job(tmp_path, "killed", total_steps=1500)
+    rows: list = []
+    runner = threading.Thread(target=lambda: rows.extend(
+        sweep.run_sweep([job], backend="ray", workers=1, progress=False, echo=lambda *_: None)))
+    runner.start()
+    lock = job.run_dir.with_name(job.run_dir.name + ".lock")
+    deadline = time.time() + 300
+    while not ((job.run_dir / "checkpoint.pt").exists() and lock.exists()) and time.time() < deadline and runner.is_alive():
+        time.sleep(0.05)
+    pid = json.loads(lock.read_text())["pid"]
+    assert pid != os.getpid()
+    os.kill(pid, signal.SIGKILL)
+    assert load_metrics(job.run_dir)["step"].max() < 1500, "the job finished before it could be killed; make it longer"
+    runner.join(timeout=600)
+    assert not runner.is_alive() and [r["result"] for r in rows] == ["done"], rows
+    assert not sweep._alive(pid)                                   # the killed worker stayed dead: a retry finished it
+    pd.testing.assert_frame_equal(load_metrics(ref.run_dir)[COMPARED], load_metrics(job.run_dir)[COMPARED])
+    assert not lock.exists()
 
 
 def test_a_local_ray_instance_gets_the_checkout_on_its_path_without_a_runtime_env(monkeypatch):
