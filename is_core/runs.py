@@ -26,7 +26,7 @@ METRIC_COLUMNS = ["step", "seed", "scheme", "env", "eval_return", "train_return"
                   "cpu_time_s"]
 #: columns that depend on the machine's speed, not on the computation: ``wall_time_s`` and
 #: ``cpu_time_s`` are the run's training time so far (evaluations left out) on the clock and in
-#: the training process's CPU seconds, which another job on the machine's other cores barely moves
+#: the training process's CPU seconds, which time spent waiting for a busy core does not inflate
 TIMING_COLUMNS = ["env_steps_per_s", "wall_time_s", "cpu_time_s"]
 
 

@@ -318,9 +318,10 @@ def run_rates(df) -> "pd.DataFrame":
     ``variant`` (the legend label, :func:`is_core.experiments.variant_label`), ``recipe``, ``env``,
     ``rate``, the environment steps over all seeds per second of the whole run (last step x seeds
     / the run's training time), and ``clock``, which time that is: ``cpu`` (the training process's
-    CPU seconds, ``cpu_time_s``, logged since round 2's last sessions: what the dry run's CPU hours
-    estimate, barely moved by other jobs on the machine) where the run logged it for its whole
-    length, else ``wall`` (``wall_time_s``, which a busy machine inflates). The whole run, not the
+    CPU seconds, ``cpu_time_s``: what the dry run's CPU hours estimate, and not inflated by time spent
+    waiting for a core another process holds) where the run logged it for its whole length (runs
+    trained before the column existed did not), else ``wall`` (``wall_time_s``, which a busy machine
+    inflates). The whole run, not the
     logged per-interval rate: the random warm-up without updates runs several times faster than
     the rest. A ``df`` that is already such a table (it has a ``rate`` column) is returned as it is."""
     import math
