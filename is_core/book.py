@@ -72,6 +72,8 @@ PROFILES: ProfileTable = {
                  "train_missing": False},
         # the analyses of issue 11 over every stored run of the settings with learned runs
         "imagination": {"envs": ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"]},
+        # the message ablation replays every stored run of PP-N2 (CI's default: the short recipe's only)
+        "message_ablation": {"recipes": []},
         # one table per recipe of stored runs: the short recipe's PP-N2 grid, then round 1's 30,000-step runs
         "reproduction": {"results": "book/results", "recipes": ["short", "paper_r1"], "fig3_profile": "short"},
     },
