@@ -52,14 +52,15 @@ class Reach(BatchedEnv):
         return (obs[..., 2:] * 10).clamp(-1, 1)
 
 
-#: The learning checks' settings (with the ``paper`` preset): 2 seeds, 2,000 environment steps,
-#: one gradient step per environment step, 64-unit networks; message and attention size 5.
-#: Measured with evaluations every 500 steps (all seven schemes, both seeds): the bar (half the
-#: gap from random actions, -25.8, to the heuristic, -5.3: -15.6) is passed from 1,000 steps on,
-#: by 5.5 or more at 2,000 steps (-10.1 at worst) and 6.1 or more at 3,000, the budget until then;
-#: 2,000 keeps nearly all of that margin with half the gradient steps.
-LEARN = dict(env="Reach-v0", message_dim=5, attention_dim=5, seeds=(0, 1), total_steps=2_000, warmup_steps=1_000,
-             update_every=1, eval_every=1_000, checkpoint_every=1_000, buffer_size=20_000, batch_size=64,
+#: The learning checks' settings (with the ``paper`` preset): 2 seeds, 1,500 environment steps
+#: (as many gradient steps: updates run from the first minibatch on, warm-up included), 64-unit
+#: networks; message and attention size 5. Measured with evaluations every 500 steps (all seven
+#: schemes, both seeds): the bar (half the gap from random actions, -25.8, to the heuristic, -5.3:
+#: -15.6) is passed from 1,000 steps on, by 3.1 or more at 1,000 steps, 4.2 or more at 1,500
+#: (-11.4 at worst, MADDPG-p's seed 0), 5.5 at 2,000 and 6.1 at 3,000 (the budget before);
+#: 1,500 keeps most of that margin with half its gradient steps.
+LEARN = dict(env="Reach-v0", message_dim=5, attention_dim=5, seeds=(0, 1), total_steps=1_500, warmup_steps=1_000,
+             update_every=1, eval_every=750, checkpoint_every=1_500, buffer_size=20_000, batch_size=64,
              eval_episodes=10, hidden=(64, 64), predictor_hidden=(64, 64), action_predictor_hidden=(64, 64))
 
 
