@@ -46,6 +46,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final", "PP-N4-v0", "IS (H=3)"), ("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS")]
         + [("final", "PP-N4-v0", "IS (no attention)"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
+        + [("final", "PP-N4-v0", "IS (H=7)"), ("diff", "PP-N4-v0", "IS (H=7)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS (H=7)")]
+        + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
                             + [("final", "PP-N4-v0", lab) for lab in PP_N4]
@@ -58,7 +60,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
-        + [("final", "PP-N4-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (no attention)")]
+        + [("final", "PP-N4-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)", "IS (no attention)")]
+        + [("diff", "PP-N4-v0", "IS (H=7)", "MADDPG")] + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
     ),
@@ -172,7 +175,10 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     h3 = above[above.index.get_level_values("label") == "IS (H=3)"]
     assert sorted(h3.index) == [("IS (H=3)", 12_500), ("IS (H=3)", 42_500)]
     assert f"{h3.iloc[0]:.2f} at 12,500 steps and {h3.iloc[1]:.2f} at 42,500" in text
-    # and IS without attention
+    # IS with H=7 and IS without attention
+    h7 = above[above.index.get_level_values("label") == "IS (H=7)"]
+    assert sorted(h7.index) == [("IS (H=7)", s) for s in (17_500, 22_500, 47_500)]
+    assert f"{h7.iloc[0]:.2f} at 17,500, {h7.iloc[1]:.2f} at 22,500 and {h7.iloc[2]:.2f} at 47,500" in text
     na = above[above.index.get_level_values("label") == "IS (no attention)"]
     assert sorted(na.index) == [("IS (no attention)", s) for s in (12_500, 17_500, 50_000)]
     assert f"{na.iloc[0]:.2f} at 12,500, {na.iloc[1]:.2f} at 17,500 and {na.iloc[2]:.2f} at 50,000" in text
