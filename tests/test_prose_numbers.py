@@ -157,7 +157,12 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     text = (BOOK / "reproduction.md").read_text()
     assert f"random actions {random:.1f}" in text
     fig3 = above[above.index.get_level_values("label").isin(SIX)]
-    assert sorted(fig3.index) == [("ATOC", 22_500), ("ATOC", 42_500), ("IS", 17_500), ("TarMAC", 50_000)]
+    assert sorted(fig3.index) == [("ATOC", 22_500), ("ATOC", 42_500), ("IS", 17_500), ("MADDPG", 85_000), ("MADDPG", 97_500),
+                                  ("TarMAC", 50_000)]
+    assert f"only at 85,000 and 97,500 steps ({above[('MADDPG', 85_000)]:.2f} and {above[('MADDPG', 97_500)]:.2f})" in text
+    maddpg = d[d["label"] == "MADDPG"]
+    assert maddpg["step"].max() == 100_000
+    assert f"mean $Q$ rose on to {maddpg[maddpg['step'] == 100_000]['q_mean'].mean():.2f}" in text
     tarmac, is_ = above[("TarMAC", 50_000)], above[("IS", 17_500)]
     assert f"TarMAC's last ({tarmac:.2f} at 50,000 steps)" in text
     assert f"IS's at 17,500 steps ({is_:.2f})" in text
