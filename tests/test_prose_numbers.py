@@ -157,12 +157,19 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     text = (BOOK / "reproduction.md").read_text()
     assert f"random actions {random:.1f}" in text
     fig3 = above[above.index.get_level_values("label").isin(SIX)]
-    assert sorted(fig3.index) == [("ATOC", 22_500), ("ATOC", 42_500), ("IS", 17_500), ("MADDPG", 85_000), ("MADDPG", 97_500),
-                                  ("TarMAC", 50_000)]
+    is_100k = [("IS", s) for s in (65_000, 80_000, 82_500, 87_500, 95_000, 97_500, 100_000)]
+    assert sorted(fig3.index) == sorted([("ATOC", 22_500), ("ATOC", 42_500), ("IS", 17_500), ("MADDPG", 85_000), ("MADDPG", 97_500),
+                                         ("TarMAC", 50_000)] + is_100k)
+    late = means.loc["IS"].loc[80_000:]
+    words = {6: "six", 9: "nine"}
+    assert f"passed 6.2 at 65,000 steps ({above[('IS', 65_000)]:.2f}) and at {words[int((late > random).sum())]} of the {words[len(late)]} evaluations from 80,000 steps on" in text
+    assert f"({above[('IS', 95_000)]:.2f}, {above[('IS', 97_500)]:.2f} and {above[('IS', 100_000)]:.2f} at 95,000, 97,500 and 100,000 steps)" in text
     assert f"only at 85,000 and 97,500 steps ({above[('MADDPG', 85_000)]:.2f} and {above[('MADDPG', 97_500)]:.2f})" in text
     maddpg = d[d["label"] == "MADDPG"]
     assert maddpg["step"].max() == 100_000
     assert f"mean $Q$ rose on to {maddpg[maddpg['step'] == 100_000]['q_mean'].mean():.2f}" in text
+    is_runs = d[d["label"] == "IS"]
+    assert f"mean $Q$ {is_runs[is_runs['step'] == 100_000]['q_mean'].mean():.2f} at 100,000" in text
     tarmac, is_ = above[("TarMAC", 50_000)], above[("IS", 17_500)]
     assert f"TarMAC's last ({tarmac:.2f} at 50,000 steps)" in text
     assert f"IS's at 17,500 steps ({is_:.2f})" in text
