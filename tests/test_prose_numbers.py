@@ -23,7 +23,9 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 PP_N4 = SIX
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
-#: ("early", env, a, b) for a minus b over the first half of the evaluations
+#: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
+#: ("diff@", env, a, b, steps) the same as "final" and "diff" from the evaluations up to ``steps`` only (a run
+#: continued to a longer budget, quoted also at the budget the others reached)
 QUOTED: dict[str, list[tuple]] = {
     "reproduction.md": (
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
@@ -47,11 +49,14 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final", "PP-N4-v0", "IS (no attention)"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
         + [("final", "PP-N4-v0", "IS (H=7)"), ("diff", "PP-N4-v0", "IS (H=7)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS (H=7)")]
+        + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
                             + [("final", "PP-N4-v0", lab) for lab in PP_N4]
                             + [("diff", "PP-N4-v0", "IS", "MADDPG")]
+                            + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")]
+                            + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
                             + [("diff", e, "IS", "MADDPG") for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")]
                             + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC")]),
     "experiments/fig4.md": (
@@ -62,6 +67,7 @@ QUOTED: dict[str, list[tuple]] = {
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
         + [("final", "PP-N4-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)", "IS (no attention)")]
         + [("diff", "PP-N4-v0", "IS (H=7)", "MADDPG")] + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
+        + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff", "PP-N4-v0", "IS", "MADDPG")]
         + [("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
     ),
@@ -81,6 +87,9 @@ def short_runs():
 def quoted_text(df, quantity: tuple) -> str:
     """The string the prose must contain for ``quantity`` (see :data:`QUOTED`)."""
     kind, env, *labels = quantity
+    if kind.endswith("@"):  # the same quantity from the evaluations up to a budget
+        *labels, steps = labels
+        return quoted_text(df[df["step"] <= steps], (kind[:-1], env, *labels))
     if kind == "final":
         x = report.final_per_seed(df, env, labels[0])
         assert x is not None and len(x) == 5, f"{labels[0]} on {env}: not stored with 5 seeds"
