@@ -25,8 +25,9 @@ BASELINES = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC")
 
 def final_by_seed(df: pd.DataFrame, env: str, label: str, last: int = 3) -> pd.Series | None:
     """Per seed (the index), the mean evaluation return over the last ``last`` evaluations of
-    ``label`` on ``env``; ``None`` when there is no such run."""
-    g = df[(df["env"] == env) & (df["label"] == label)]
+    ``label`` on ``env``; ``None`` when there is no such run. A seed stored by two runs counts once,
+    with the rows of its longest run (:func:`one_run_per_seed`)."""
+    g = one_run_per_seed(df[(df["env"] == env) & (df["label"] == label)])
     if g.empty:
         return None
     steps = sorted(g["step"].unique())[-last:]
@@ -47,9 +48,10 @@ def common_budget(df: pd.DataFrame, env: str, labels: Sequence[str]) -> int | No
 
 def one_run_per_seed(df: pd.DataFrame) -> pd.DataFrame:
     """Where two stored runs hold the same seed of a label on a setting (a 3-seed run beside the
-    5-seed one, a 50,000-step run beside the 100,000-step run that continued it), that seed's rows
-    of the longest run only (ties: the run with more seeds, then the first name), so that no seed
-    counts twice. ``df`` without a ``run`` column is returned as it is."""
+    5-seed one, a 50,000-step run beside the 100,000-step run that continued it or that retrained
+    it from the start on another machine), that seed's rows of the longest run only (ties: the run
+    with more seeds, then the first name), so that no seed counts twice and no evaluation is an
+    average of two runs. ``df`` without a ``run`` column is returned as it is."""
     if "run" not in df.columns or df.empty:
         return df
     keys = ["env", "label", "seed"]
@@ -80,8 +82,9 @@ def final_per_seed(df: pd.DataFrame, env: str, label: str, last: int = 3) -> np.
 
 def early_per_seed(df: pd.DataFrame, env: str, label: str) -> np.ndarray | None:
     """Per seed (in order), the mean evaluation return over the first half of the evaluations of
-    ``label`` on ``env`` (what "A trains faster" compares); ``None`` when there is no such run."""
-    g = df[(df["env"] == env) & (df["label"] == label)]
+    ``label`` on ``env`` (what "A trains faster" compares); ``None`` when there is no such run.
+    A seed stored by two runs counts once (:func:`one_run_per_seed`)."""
+    g = one_run_per_seed(df[(df["env"] == env) & (df["label"] == label)])
     if g.empty:
         return None
     steps = sorted(g["step"].unique())

@@ -89,6 +89,7 @@ def quoted_text(df, quantity: tuple) -> str:
     kind, env, *labels = quantity
     if kind.endswith("@"):  # the same quantity from the evaluations up to a budget
         *labels, steps = labels
+        df = report.one_run_per_seed(df)  # each seed's longest run first, then its evaluations up to the budget
         return quoted_text(df[df["step"] <= steps], (kind[:-1], env, *labels))
     if kind == "final":
         x = report.final_per_seed(df, env, labels[0])
@@ -160,7 +161,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     from is_core.train import reference_returns
 
     random = reference_returns("PP-N4-v0")["random"]
-    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])  # a seed's longest run only
     means = d.groupby(["label", "step"])["eval_return"].mean()
     above = means[means > random]
     text = (BOOK / "reproduction.md").read_text()

@@ -253,3 +253,18 @@ def test_a_seed_stored_by_two_runs_counts_once_from_the_longest():
     assert xa == pytest.approx([0, 1, 2]) and xb == pytest.approx([1] * 5)
     bare = df.drop(columns="run")
     assert one_run_per_seed(bare) is bare  # no run column: returned as it is
+
+
+def test_a_seeds_final_and_early_performance_read_one_run_never_an_average_of_two():
+    """A 100,000-step run retrained from the start on another machine differs from the stored
+    50,000-step run of the same seeds (the float rounding of the first updates differs): a seed's
+    final and early performance come from the longest run alone, not from the mean of the two
+    runs' evaluations at the steps both hold."""
+    from is_core.report import early_per_seed, final_per_seed
+
+    df = pd.DataFrame(_run_rows("is_50k", "IS", range(3), (1000, 2000, 3000, 4000), lambda s, t: 100)
+                      + _run_rows("is_100k", "IS", range(3), tuple(range(1000, 9000, 1000)), lambda s, t: s))
+    assert final_per_seed(df, "PP-N2-v0", "IS") == pytest.approx([0, 1, 2])
+    assert early_per_seed(df, "PP-N2-v0", "IS") == pytest.approx([0, 1, 2])  # 1,000-4,000 steps: both runs hold them
+    # cut at 4,000 steps both runs end there with 3 seeds: the tie goes to the first name, never to 50.5
+    assert final_per_seed(df[df["step"] <= 4000], "PP-N2-v0", "IS") == pytest.approx([0, 1, 2])
