@@ -204,3 +204,27 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     na = above[above.index.get_level_values("label") == "IS (no attention)"]
     assert sorted(na.index) == [("IS (no attention)", s) for s in (12_500, 17_500, 50_000)]
     assert f"{na.iloc[0]:.2f} at 12,500, {na.iloc[1]:.2f} at 17,500 and {na.iloc[2]:.2f} at 50,000" in text
+
+
+def test_the_rerun_page_quotes_the_retrained_comm_oa_run_as_stored(short_runs):
+    """book/rerun.md compares PP N=4's Comm-OA run retrained from the start on another machine
+    (100,000 steps) with the stored 50,000-step run: same numbers through the warm-up, the sixth
+    digit of the mean Q after the first updates, different policies later, 5-seed finals that agree."""
+    d = short_runs[(short_runs["env"] == "PP-N4-v0") & (short_runs["label"] == "Comm-OA")]
+    old = d[d["run"].str.contains("__50000steps__")]
+    new = d[d["run"].str.contains("__100000steps__") & (d["step"] <= 50_000)]
+    assert old["step"].max() == 50_000 and new["step"].max() == 50_000
+    cols = ["eval_return", "train_return", "critic_loss", "q_mean"]
+    warm = old[old["step"] < 10_000].merge(new, on=["seed", "step"], suffixes=("", "_new"))
+    assert len(warm) and all((warm[c].fillna(0) == warm[c + "_new"].fillna(0)).all() for c in cols)  # the warm-up: identical
+
+    def at(run, step, col):
+        return float(run[(run["seed"] == 0) & (run["step"] == step)][col].iloc[0])
+
+    text = (BOOK / "rerun.md").read_text()
+    assert f"reads {at(new, 10_000, 'q_mean'):.6f} against the stored {at(old, 10_000, 'q_mean'):.6f}" in text
+    assert at(new, 10_000, "q_mean") != at(old, 10_000, "q_mean")
+    assert f"an evaluation return of {at(new, 12_500, 'eval_return'):.1f} against {at(old, 12_500, 'eval_return'):.1f}" in text
+    stored = report.quote(report.final_per_seed(old, "PP-N4-v0", "Comm-OA"))
+    retrained = report.quote(report.final_per_seed(new, "PP-N4-v0", "Comm-OA"))
+    assert f"{stored} stored, {retrained} retrained" in text
