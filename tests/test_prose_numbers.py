@@ -19,8 +19,10 @@ from is_core.experiments import load_results
 
 BOOK = Path(__file__).resolve().parents[1] / "book"
 SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
-#: the schemes of the PP N=4 panel (the prose quotes each)
+#: the schemes of the PP N=4 panel (the prose quotes each), and those stored there at 100,000 steps
+#: (the prose quotes them at 100,000 and at 50,000 steps)
 PP_N4 = SIX
+PP_N4_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -49,13 +51,14 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final", "PP-N4-v0", "IS (no attention)"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
         + [("final", "PP-N4-v0", "IS (H=7)"), ("diff", "PP-N4-v0", "IS (H=7)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS (H=7)")]
-        + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
+        + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K] + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
+        + [("diff@", "PP-N4-v0", "TarMAC", "MADDPG", 50_000)]
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
                             + [("final", "PP-N4-v0", lab) for lab in PP_N4]
                             + [("diff", "PP-N4-v0", "IS", "MADDPG")]
-                            + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")]
+                            + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K]
                             + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
                             + [("diff", e, "IS", "MADDPG") for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")]
                             + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC")]),
@@ -167,26 +170,44 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     text = (BOOK / "reproduction.md").read_text()
     assert f"random actions {random:.1f}" in text
     fig3 = above[above.index.get_level_values("label").isin(SIX)]
-    is_100k = [("IS", s) for s in (65_000, 80_000, 82_500, 87_500, 95_000, 97_500, 100_000)]
-    assert sorted(fig3.index) == sorted([("ATOC", 22_500), ("ATOC", 42_500), ("IS", 17_500), ("MADDPG", 85_000), ("MADDPG", 97_500),
-                                         ("TarMAC", 50_000)] + is_100k)
-    late = means.loc["IS"].loc[80_000:]
-    words = {6: "six", 9: "nine"}
-    assert f"passed 6.2 at 65,000 steps ({above[('IS', 65_000)]:.2f}) and at {words[int((late > random).sum())]} of the {words[len(late)]} evaluations from 80,000 steps on" in text
+    assert set(d[d["label"].isin(SIX)].groupby("label")["step"].max().items()) == (
+        {(lab, 100_000) for lab in PP_N4_100K} | {("ATOC", 50_000)})
+    early = fig3[fig3.index.get_level_values("step") <= 50_000]  # up to 50,000 steps: the panel's common budget
+    assert sorted(early.index) == sorted([("ATOC", 22_500), ("ATOC", 42_500), ("IS", 17_500), ("TarMAC", 17_500), ("TarMAC", 30_000)])
+    assert f"IS's at 17,500 steps ({above[('IS', 17_500)]:.2f})" in text
+    assert f"TarMAC's at 17,500 and 30,000 steps ({above[('TarMAC', 17_500)]:.2f} and {above[('TarMAC', 30_000)]:.2f})" in text
+    assert f"ATOC's at 22,500 and 42,500 steps ({above[('ATOC', 22_500)]:.2f} and {above[('ATOC', 42_500)]:.2f})" in text
+    late = {lab: sorted(s for (l, s) in fig3.index if l == lab and s > 50_000) for lab in PP_N4_100K}
+    assert late["MADDPG"] == [85_000, 97_500] and late["DIAL"] == [90_000, 95_000] and late["Comm-OA"] == [87_500, 97_500]
+    assert late["IS"] == [65_000, 80_000, 82_500, 87_500, 95_000, 97_500, 100_000]
+    after = means.loc["IS"].loc[80_000:]
+    words = {6: "six", 9: "nine", 16: "16", 20: "20"}
+    assert f"passed 6.2 at 65,000 steps ({above[('IS', 65_000)]:.2f}) and at {words[int((after > random).sum())]} of the {words[len(after)]} evaluations from 80,000 steps on" in text
     assert f"({above[('IS', 95_000)]:.2f}, {above[('IS', 97_500)]:.2f} and {above[('IS', 100_000)]:.2f} at 95,000, 97,500 and 100,000 steps)" in text
     assert f"only at 85,000 and 97,500 steps ({above[('MADDPG', 85_000)]:.2f} and {above[('MADDPG', 97_500)]:.2f})" in text
+    assert f"DIAL's at 90,000 and 95,000 steps ({above[('DIAL', 90_000)]:.2f} and {above[('DIAL', 95_000)]:.2f})" in text
+    assert f"Comm-OA's at 87,500 and 97,500 steps ({above[('Comm-OA', 87_500)]:.2f} and {above[('Comm-OA', 97_500)]:.2f})" in text
+    # TarMAC after 50,000 steps: how many evaluations passed random, its last two, and its seeds' final performance
+    tarmac = means.loc["TarMAC"].loc[52_500:]
+    assert f"passed 6.2 at {words[int((tarmac > random).sum())]} of the {words[len(tarmac)]} evaluations after 50,000 steps" in text
+    assert f"ends at {tarmac.loc[97_500]:.2f} and {tarmac.loc[100_000]:.2f} (97,500 and 100,000 steps)" in text
+    per_seed = report.final_by_seed(d, "PP-N4-v0", "TarMAC")
+    seeds_text = ", ".join(f"{x:.1f}" for x in per_seed.iloc[:-1]) + f" and {per_seed.iloc[-1]:.1f}"
+    assert f"final performance per seed {seeds_text}" in text
+    assert sorted(per_seed[per_seed > 3 * random * 0.9].index) == [2, 4]  # "seeds 2 and 4 at about three times random"
+    is_seeds = report.final_by_seed(d, "PP-N4-v0", "IS")
+    assert is_seeds.min() > random and f"({is_seeds.min():.1f} to {is_seeds.max():.1f})" in text
+    fig3_text = (BOOK / "experiments" / "fig3.md").read_text()
+    assert f"(final performance {per_seed.loc[2]:.1f} and {per_seed.loc[4]:.1f}" in fig3_text
+    assert f"its seed mean ends at {tarmac.loc[100_000]:.2f}" in fig3_text
     maddpg = d[d["label"] == "MADDPG"]
-    assert maddpg["step"].max() == 100_000
     assert f"mean $Q$ rose on to {maddpg[maddpg['step'] == 100_000]['q_mean'].mean():.2f}" in text
     is_runs = d[d["label"] == "IS"]
     assert f"mean $Q$ {is_runs[is_runs['step'] == 100_000]['q_mean'].mean():.2f} at 100,000" in text
-    tarmac, is_ = above[("TarMAC", 50_000)], above[("IS", 17_500)]
-    assert f"TarMAC's last ({tarmac:.2f} at 50,000 steps)" in text
-    assert f"IS's at 17,500 steps ({is_:.2f})" in text
-    assert f"ATOC's at 22,500 and 42,500 steps ({above[('ATOC', 22_500)]:.2f} and {above[('ATOC', 42_500)]:.2f})" in text
     # the critics' mean Q at 12,500 and at 50,000 steps, lowest and highest over the six schemes
     q = d[d["label"].isin(SIX)].groupby(["step", "label"])["q_mean"].mean()
     assert f"from {q[12_500].min():.2f}-{q[12_500].max():.2f} at 12,500 steps to {q[50_000].min():.2f}-{q[50_000].max():.2f} at 50,000" in text
+    assert f"on to {q[100_000].min():.2f}-{q[100_000].max():.2f} at 100,000 for the five continued" in text
     # beside it, the authors' own code on PP N=2 at 80,000 steps (../shared/anchors, copied into the package's data)
     from is_core import parity
 
@@ -228,3 +249,16 @@ def test_the_rerun_page_quotes_the_retrained_comm_oa_run_as_stored(short_runs):
     stored = report.quote(report.final_per_seed(old, "PP-N4-v0", "Comm-OA"))
     retrained = report.quote(report.final_per_seed(new, "PP-N4-v0", "Comm-OA"))
     assert f"{stored} stored, {retrained} retrained" in text
+
+
+def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(short_runs):
+    """DIAL, TarMAC and Comm-OA on PP N=4 were retrained to 100,000 steps on another machine; the
+    bullet also gives what their stored 50,000-step runs said (their own folders, not read elsewhere)."""
+    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    stored = d[d["run"].str.contains("__50000steps__")]
+    text = (BOOK / "reproduction.md").read_text()
+    quotes = [report.quote(report.final_per_seed(stored, "PP-N4-v0", lab)) for lab in ("DIAL", "TarMAC", "Comm-OA")]
+    assert f"the stored 50,000-step runs of DIAL, TarMAC and Comm-OA gave {quotes[0]}, {quotes[1]} and {quotes[2]}" in text
+    maddpg = report.final_per_seed(d[d["label"] == "MADDPG"].query("step <= 50000"), "PP-N4-v0", "MADDPG")
+    tarmac = report.final_per_seed(stored, "PP-N4-v0", "TarMAC")
+    assert f"the stored 50,000-step run gave {report.quote_difference(tarmac, maddpg)}" in text
