@@ -50,6 +50,22 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
+def machine_facts() -> dict[str, Any]:
+    """What of the machine can change a run's float rounding: the CPU's model name, the vector
+    instruction set torch's kernels dispatch to (``torch.backends.cpu.get_cpu_capability()``) and
+    the core count. Two machines can give the same config different metrics after the first
+    updates (book: how to re-run), so a run folder says where it was trained."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cpu_capability": torch.backends.cpu.get_cpu_capability(), "cores": os.cpu_count()}
+
+
 def atomic_write_bytes(path: Path, write) -> None:
     """Write through ``write(file_object)`` into ``path`` atomically."""
     path = Path(path)
@@ -62,7 +78,8 @@ def atomic_write_bytes(path: Path, write) -> None:
 
 
 def write_config(run_dir: Path, cfg: TrainConfig, env_settings: dict) -> None:
-    record = {"config": cfg.to_dict(), "env_settings": env_settings, "git_commit": git_commit(), "versions": package_versions()}
+    record = {"config": cfg.to_dict(), "env_settings": env_settings, "git_commit": git_commit(), "versions": package_versions(),
+              "machine": machine_facts()}
     atomic_write_bytes(run_dir / "config.json", lambda f: f.write(json.dumps(record, indent=2).encode()))
 
 

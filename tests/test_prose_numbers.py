@@ -23,6 +23,8 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: (the prose quotes them at 100,000 and at 50,000 steps)
 PP_N4 = SIX
 PP_N4_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
+#: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
+CN_N3_100K = ("MADDPG", "Comm-OA")
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -39,6 +41,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
            ("diff", "TJ-N3-v0", "Comm-OA", "MADDPG")]
         + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC", "TarMAC", "IS", "Comm-OA")]
+        + [("final@", "CN-N3-v0", lab, 50_000) for lab in CN_N3_100K] + [("diff@", "CN-N3-v0", "Comm-OA", "MADDPG", 50_000)]
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
@@ -56,6 +59,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
+                            + [("final@", "CN-N3-v0", lab, 50_000) for lab in CN_N3_100K]
                             + [("final", "PP-N4-v0", lab) for lab in PP_N4]
                             + [("diff", "PP-N4-v0", "IS", "MADDPG")]
                             + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K]
@@ -262,3 +266,21 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
     maddpg = report.final_per_seed(d[d["label"] == "MADDPG"].query("step <= 50000"), "PP-N4-v0", "MADDPG")
     tarmac = report.final_per_seed(stored, "PP-N4-v0", "TarMAC")
     assert f"the stored 50,000-step run gave {report.quote_difference(tarmac, maddpg)}" in text
+
+
+@pytest.mark.parametrize("env, label, same", [("CN-N3-v0", "MADDPG", True), ("CN-N3-v0", "Comm-OA", True),
+                                              ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
+                                              ("PP-N4-v0", "Comm-OA", False)])
+def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
+    """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
+    first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
+    d = short_runs[(short_runs["env"] == env) & (short_runs["label"] == label)]
+    old = d[d["run"].str.contains("__50000steps__seeds0-1-2-3-4__")]  # the 5-seed run (a 3-seed one is stored too)
+    new = d[d["run"].str.contains("__100000steps__")]
+    m = old.merge(new[new["step"] <= 50_000], on=["seed", "step"], suffixes=("", "_new"))
+    assert len(m) == len(old) == 100
+    identical = all((m[c].fillna(0) == m[c + "_new"].fillna(0)).all() for c in ("eval_return", "critic_loss", "q_mean", "actor_loss"))
+    assert identical == same
+    text = (BOOK / "rerun.md").read_text()
+    assert ("the two on CN $N=3$ (MADDPG and Comm-OA) repeated the stored runs' first 50,000 steps bit for bit, "
+            "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not") in text

@@ -40,6 +40,10 @@ def test_run_folder_files(tmp_path):
     record = json.loads((run / "config.json").read_text())
     assert record["config"]["scheme"] == "is" and record["config"]["message_dim"] == 5  # resolved from Table 2
     assert record["env_settings"]["n_agents"] == 2 and "torch" in record["versions"]
+    import torch
+
+    assert record["machine"]["cpu_capability"] == torch.backends.cpu.get_cpu_capability() and record["machine"]["cores"] >= 1
+    assert isinstance(record["machine"]["cpu"], str) and record["machine"]["cpu"]
     df = load_metrics(run)
     assert list(df["step"].unique()) == [500, 1000, 1500]
     assert sorted(df["seed"].unique()) == [0, 1]
