@@ -129,7 +129,8 @@ def main(argv=None) -> str:
         args.repeats, args.seconds, args.seeds = 2, 0.5, [1]
     torch.set_num_threads(1)
     import is_core
-    from is_core.bench import _cpu_name, publish
+    from is_core.bench import publish
+    from is_core.runs import cpu_name
     from is_core.config import ROUND1_VALUES
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -169,7 +170,7 @@ def main(argv=None) -> str:
             f"and the owed gradient steps at each episode end), whole episodes per timing; medians of {args.repeats} timings "
             f"of {args.seconds:g} s per row, round-robin over the rows in one process, both versions imported side by side; "
             "*vs f639b94*: the median of the per-round ratios to the old version's row with the same scheme and seeds. "
-            f"One torch thread; CPU {_cpu_name()}; torch {torch.__version__}. Written by `benchmarks/bench_end_to_end.py`.")
+            f"One torch thread; CPU {cpu_name()}; torch {torch.__version__}. Written by `benchmarks/bench_end_to_end.py`.")
     envs_note = ("One environment step of all stacked seeds, one environment per seed as in training: `is_core.collect.SeedEnvs` "
                  "(one batched call, a generator group per seed) against a loop over one environment per seed (the layout before "
                  "round 2); medians of the same rounds; *speed-up*: median of the per-round ratios.")

@@ -30,7 +30,6 @@ import argparse
 import contextlib
 import importlib.util
 import math
-import platform
 import statistics
 import sys
 import time
@@ -43,6 +42,7 @@ import torch
 from . import maddpg
 from .config import ROUND1_VALUES, preset
 from .maddpg import MADDPG
+from .runs import cpu_name
 from .schemes.base import SchemeContext
 from .train import Trainer
 
@@ -397,16 +397,6 @@ def profile(scheme: str = "is", env: str = "PP-N3-v0", seeds: int = 1, updates: 
     return "\n\n".join(sections) + f"\n\n{flops}.\n\nWritten by `python -m is_core.bench --profile`.\n"
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _ncpu() -> int:
     import os
 
@@ -529,7 +519,7 @@ def main(argv=None) -> str:
     run_cases(cases, peak, args.repeats, args.seconds, sync)
     order = {"update": 0, "reference": 1, "end-to-end": 2}
     cases.sort(key=lambda c: (order[c.kind] > 1, c.scheme, c.n, order[c.kind], c.variant != "", c.variant, c.seeds))
-    where = device if device != "cpu" else f"CPU ({_cpu_name()}, {_ncpu()} logical CPUs)"
+    where = device if device != "cpu" else f"CPU ({cpu_name()}, {_ncpu()} logical CPUs)"
     note = (f"Medians of {args.repeats} timings per row, taken round-robin over all rows in one process; "
             f"{args.threads} torch thread(s); {where}; torch {torch.__version__}; minibatch 128 per seed, H = 5. "
             "*work/s*: seed-updates (one gradient step of one seed) or environment steps, summed over the stacked seeds; "
