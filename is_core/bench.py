@@ -42,7 +42,7 @@ import torch
 from . import maddpg
 from .config import ROUND1_VALUES, preset
 from .maddpg import MADDPG
-from .runs import cpu_name
+from .runs import cpu_count, cpu_name
 from .schemes.base import SchemeContext
 from .train import Trainer
 
@@ -397,12 +397,6 @@ def profile(scheme: str = "is", env: str = "PP-N3-v0", seeds: int = 1, updates: 
     return "\n\n".join(sections) + f"\n\n{flops}.\n\nWritten by `python -m is_core.bench --profile`.\n"
 
 
-def _ncpu() -> int:
-    import os
-
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
 #: the ablations of ``--ablations``: is_core's update with one switch of :mod:`is_core.maddpg` changed
 ABLATIONS = {
     "one grad call per loss": {"SINGLE_BACKWARD": False},
@@ -519,7 +513,7 @@ def main(argv=None) -> str:
     run_cases(cases, peak, args.repeats, args.seconds, sync)
     order = {"update": 0, "reference": 1, "end-to-end": 2}
     cases.sort(key=lambda c: (order[c.kind] > 1, c.scheme, c.n, order[c.kind], c.variant != "", c.variant, c.seeds))
-    where = device if device != "cpu" else f"CPU ({cpu_name()}, {_ncpu()} logical CPUs)"
+    where = device if device != "cpu" else f"CPU ({cpu_name()}, {cpu_count()} logical CPUs)"
     note = (f"Medians of {args.repeats} timings per row, taken round-robin over all rows in one process; "
             f"{args.threads} torch thread(s); {where}; torch {torch.__version__}; minibatch 128 per seed, H = 5. "
             "*work/s*: seed-updates (one gradient step of one seed) or environment steps, summed over the stacked seeds; "

@@ -61,12 +61,17 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
+def cpu_count() -> int:
+    """The logical CPUs this process may run on (its affinity where the OS tells it)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def machine_facts() -> dict[str, Any]:
     """What of the machine can change a run's float rounding: the CPU's model name, the vector
     instruction set torch's kernels dispatch to (``torch.backends.cpu.get_cpu_capability()``) and
-    the core count. Two machines can give the same config different metrics after the first
+    the logical CPUs this process may use. Two machines can give the same config different metrics after the first
     updates (book: how to re-run), so a run folder says where it was trained."""
-    return {"cpu": cpu_name(), "cpu_capability": torch.backends.cpu.get_cpu_capability(), "cores": os.cpu_count()}
+    return {"cpu": cpu_name(), "cpu_capability": torch.backends.cpu.get_cpu_capability(), "cores": cpu_count()}
 
 
 def atomic_write_bytes(path: Path, write) -> None:

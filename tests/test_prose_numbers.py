@@ -231,14 +231,21 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert f"{na.iloc[0]:.2f} at 12,500, {na.iloc[1]:.2f} at 17,500 and {na.iloc[2]:.2f} at 50,000" in text
 
 
+def stored_and_retrained(short_runs, env: str, label: str):
+    """``label``'s stored 5-seed 50,000-step run on ``env`` and the first 50,000 steps of its
+    100,000-step run trained from the start (a 3-seed 50,000-step run may be stored beside them)."""
+    d = short_runs[(short_runs["env"] == env) & (short_runs["label"] == label)]
+    old = d[d["run"].str.contains("__50000steps__seeds0-1-2-3-4__")]
+    new = d[d["run"].str.contains("__100000steps__seeds0-1-2-3-4__") & (d["step"] <= 50_000)]
+    assert old["step"].max() == 50_000 and new["step"].max() == 50_000, f"{label} on {env}: not both stored"
+    return old, new
+
+
 def test_the_rerun_page_quotes_the_retrained_comm_oa_run_as_stored(short_runs):
     """book/rerun.md compares PP N=4's Comm-OA run retrained from the start on another machine
     (100,000 steps) with the stored 50,000-step run: same numbers through the warm-up, the sixth
     digit of the mean Q after the first updates, different policies later, 5-seed finals that agree."""
-    d = short_runs[(short_runs["env"] == "PP-N4-v0") & (short_runs["label"] == "Comm-OA")]
-    old = d[d["run"].str.contains("__50000steps__")]
-    new = d[d["run"].str.contains("__100000steps__") & (d["step"] <= 50_000)]
-    assert old["step"].max() == 50_000 and new["step"].max() == 50_000
+    old, new = stored_and_retrained(short_runs, "PP-N4-v0", "Comm-OA")
     cols = ["eval_return", "train_return", "critic_loss", "q_mean"]
     warm = old[old["step"] < 10_000].merge(new, on=["seed", "step"], suffixes=("", "_new"))
     assert len(warm) and all((warm[c].fillna(0) == warm[c + "_new"].fillna(0)).all() for c in cols)  # the warm-up: identical
@@ -258,13 +265,13 @@ def test_the_rerun_page_quotes_the_retrained_comm_oa_run_as_stored(short_runs):
 def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(short_runs):
     """DIAL, TarMAC and Comm-OA on PP N=4 were retrained to 100,000 steps on another machine; the
     bullet also gives what their stored 50,000-step runs said (their own folders, not read elsewhere)."""
-    d = short_runs[short_runs["env"] == "PP-N4-v0"]
-    stored = d[d["run"].str.contains("__50000steps__")]
+    stored = {lab: stored_and_retrained(short_runs, "PP-N4-v0", lab)[0] for lab in ("DIAL", "TarMAC", "Comm-OA")}
     text = (BOOK / "reproduction.md").read_text()
-    quotes = [report.quote(report.final_per_seed(stored, "PP-N4-v0", lab)) for lab in ("DIAL", "TarMAC", "Comm-OA")]
+    quotes = [report.quote(report.final_per_seed(run, "PP-N4-v0", lab)) for lab, run in stored.items()]
     assert f"the stored 50,000-step runs of DIAL, TarMAC and Comm-OA gave {quotes[0]}, {quotes[1]} and {quotes[2]}" in text
-    maddpg = report.final_per_seed(d[d["label"] == "MADDPG"].query("step <= 50000"), "PP-N4-v0", "MADDPG")
-    tarmac = report.final_per_seed(stored, "PP-N4-v0", "TarMAC")
+    d = short_runs[(short_runs["env"] == "PP-N4-v0") & (short_runs["label"] == "MADDPG")]
+    maddpg = report.final_per_seed(d[d["step"] <= 50_000], "PP-N4-v0", "MADDPG")
+    tarmac = report.final_per_seed(stored["TarMAC"], "PP-N4-v0", "TarMAC")
     assert f"the stored 50,000-step run gave {report.quote_difference(tarmac, maddpg)}" in text
 
 
@@ -274,10 +281,8 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
-    d = short_runs[(short_runs["env"] == env) & (short_runs["label"] == label)]
-    old = d[d["run"].str.contains("__50000steps__seeds0-1-2-3-4__")]  # the 5-seed run (a 3-seed one is stored too)
-    new = d[d["run"].str.contains("__100000steps__")]
-    m = old.merge(new[new["step"] <= 50_000], on=["seed", "step"], suffixes=("", "_new"))
+    old, new = stored_and_retrained(short_runs, env, label)
+    m = old.merge(new, on=["seed", "step"], suffixes=("", "_new"))
     assert len(m) == len(old) == 100
     identical = all((m[c].fillna(0) == m[c + "_new"].fillna(0)).all() for c in ("eval_return", "critic_loss", "q_mean", "actor_loss"))
     assert identical == same

@@ -256,8 +256,8 @@ def test_a_seed_stored_by_two_runs_counts_once_from_the_longest():
 
 
 def test_a_seeds_final_and_early_performance_read_one_run_never_an_average_of_two():
-    """A 100,000-step run retrained from the start on another machine differs from the stored
-    50,000-step run of the same seeds (the float rounding of the first updates differs): a seed's
+    """A 100,000-step run retrained from the start can differ from the stored 50,000-step run of
+    the same seeds (measured on PP N=4, where the float rounding of the first updates differed): a seed's
     final and early performance come from the longest run alone, not from the mean of the two
     runs' evaluations at the steps both hold."""
     from is_core.report import early_per_seed, final_per_seed
