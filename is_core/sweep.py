@@ -213,6 +213,31 @@ def command(names: Sequence[str], profile: str = "book", match: Sequence[str] = 
     return " ".join(["python -m is_core sweep", *names, "--profile", profile, *(f"--match {m}" for m in match)])
 
 
+def stored_at_longest(names: Sequence[str], profiles: Sequence[str], root: str | Path,
+                      schemes: Sequence[str] = ()):
+    """The stored runs of the experiments ``names`` under each sweep profile of ``profiles``
+    (nothing is trained), every seed of a scheme read from its longest run
+    (:func:`is_core.report.one_run_per_seed`): a panel drawn from them shows each scheme at the
+    longest budget stored for it, say 100,000 steps where the ``short-100k`` run is stored and
+    50,000 where only the ``short`` one is. Returns the metrics frame, the number of runs of the
+    grid (the requests of ``names``) and the base config of the first profile."""
+    from .experiments import ensure_runs
+    from .report import one_run_per_seed
+
+    if not profiles:
+        raise ValueError("stored_at_longest needs at least one sweep profile, e.g. ['short', 'short-100k']")
+    import pandas as pd
+
+    frames, grid, base0 = [], None, None
+    for profile in profiles:
+        requests, seeds, steps, base = figure_runs(names, profile, schemes=schemes)
+        grid, base0 = (grid or len(requests)), (base0 or base)
+        frames.append(ensure_runs(requests, resolve_results(root), seeds=seeds, steps=steps, base=base,
+                                  train_missing=False))
+    df = pd.concat([f for f in frames if len(f)], ignore_index=True) if any(len(f) for f in frames) else frames[0]
+    return one_run_per_seed(df), grid, base0
+
+
 def select(job_list: Sequence[Job], match: Sequence[str] = ()) -> list[Job]:
     """The jobs whose run folder name contains every text of ``match`` (all jobs when it is empty);
     an empty selection is an error naming the folders there were."""

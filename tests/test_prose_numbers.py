@@ -289,3 +289,29 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     text = (BOOK / "rerun.md").read_text()
     assert ("the two on CN $N=3$ (MADDPG and Comm-OA) repeated the stored runs' first 50,000 steps bit for bit, "
             "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not") in text
+
+
+def test_the_fig3_page_lists_the_stored_runs_per_setting_and_budget(short_runs):
+    """book/experiments/fig3.md's table "What is stored": per setting, the schemes stored with 5 seeds
+    at 50,000 and at 100,000 steps, as the stored runs give them."""
+    from is_core.report import FIG3_ENVS
+
+    def cell(labels: set) -> str:
+        if not labels:
+            return "none"
+        if labels == set(SIX):
+            return "all six schemes"
+        if len(labels) == len(SIX) - 1:
+            return "all but " + next(lab for lab in SIX if lab not in labels)
+        return ", ".join(lab for lab in SIX if lab in labels)
+
+    d = short_runs[short_runs["label"].isin(SIX)]
+    ends = d.groupby(["env", "label", "run"]).agg(end=("step", "max"), seeds=("seed", "nunique")).reset_index()
+    ends = ends[ends["seeds"] >= 5]
+    text = (BOOK / "experiments" / "fig3.md").read_text()
+    names = {"PP-N2-v0": "PP $N=2$ (a)", "PP-N3-v0": "PP $N=3$ (b)", "PP-N4-v0": "PP $N=4$ (c)",
+             "CN-N3-v0": "CN $N=3$ (d)", "TJ-N3-v0": "TJ $N=3$ (e)", "TJ-N4-v0": "TJ $N=4$ (f)"}
+    for env in FIG3_ENVS:
+        e = ends[ends["env"] == env]
+        row = f"| {names[env]} | {cell(set(e[e['end'] >= 50_000]['label']))} | {cell(set(e[e['end'] >= 100_000]['label']))} |"
+        assert row in text, f"book/experiments/fig3.md should list {env} as: {row}"

@@ -393,3 +393,24 @@ def test_run_rates_read_the_cpu_time_where_the_run_logged_it():
     assert r.loc["old", "rate"] == pytest.approx(4000 / 40.0) and r.loc["old", "clock"] == "wall"
     legacy = run("legacy", 40.0, 1.0).drop(columns="cpu_time_s")  # metrics written before the column existed
     assert run_rates(legacy)["clock"].tolist() == ["wall"]
+
+
+def test_stored_at_longest_draws_each_scheme_from_its_longest_stored_run():
+    """The reproduction page's Fig. 3 glance reads PP-N4 and CN-N3 from book/results under the
+    short and short-100k profiles: each seed of a scheme comes from one run, the longest stored."""
+    root = Path(__file__).resolve().parents[1] / "book" / "results"
+    names = ["fig3-pp-n4", "fig3-cn-n3"]
+    df, grid, base = sweep.stored_at_longest(names, ["short", "short-100k"], root)
+    assert grid == 12 and base == preset("short")
+    assert not df.duplicated(["env", "label", "seed", "step"]).any()  # no evaluation counted twice
+    assert (df.groupby(["env", "label", "seed"])["run"].nunique() == 1).all()
+    short, _, _ = sweep.stored_at_longest(names, ["short"], root)
+    longer, _, _ = sweep.stored_at_longest(names, ["short-100k"], root)
+    end = df.groupby(["env", "label"])["step"].max()
+    assert (end == pd.concat([short, longer]).groupby(["env", "label"])["step"].max()).all()
+    assert set(end[end == 100_000].index) == set(longer.groupby(["env", "label"]).groups)  # every 100k run drawn
+    assert (end >= 50_000).all() and len(end) == 12
+    mad = df[(df["env"] == "PP-N4-v0") & (df["label"] == "MADDPG")]
+    assert mad["run"].unique().tolist() == ["PP-N4-v0__maddpg__100000steps__seeds0-1-2-3-4__short"]
+    with pytest.raises(ValueError, match="at least one sweep profile"):
+        sweep.stored_at_longest(names, [], root)
