@@ -12,16 +12,31 @@ from .experiments import SCHEME_COLORS
 AGENT_COLORS = ["tab:red", "tab:green", "tab:blue", "tab:orange", "tab:purple"]
 
 
+def setting_title(env: str, panel: str | None = None) -> str:
+    """A panel title a reader knows from the paper: ``"PP-N3-PO-v0"`` -> ``"PP, N = 3, partially
+    observable"``, with the paper's panel letter in front when given (``"(b) PP, N = 3"``); an
+    environment id of another form is returned as it is."""
+    from .envs import parse_id
+
+    parts = parse_id(env)
+    if not parts:
+        return env
+    title = f"{parts[0]}, N = {parts[1]}" + (", partially observable" if parts[2] else "")
+    return f"({panel}) {title}" if panel else title
+
+
 def plot_learning_curves(curves: pd.DataFrame, envs: Sequence[str], labels: Sequence[str] | None = None,
                          references: dict[str, dict[str, float]] | None = None, titles: dict[str, str] | None = None,
-                         ncols: int = 3, value_name: str = "evaluation return"):
+                         ncols: int = 3, value_name: str = "evaluation return", panels: dict[str, str] | None = None):
     """One panel per environment: mean over seeds with its 95% band, per scheme label.
 
     ``curves`` comes from :func:`is_core.experiments.learning_curves`; ``references`` maps an
     environment to reference returns (``{"random": x, "heuristic": y}``) drawn as dashed lines.
     The y-range follows the curves and the random line; a reference far outside it (the scripted
     heuristic of a task not learned yet) is written in the panel instead of squashing the curves.
-    One legend below the panels lists every label of every panel.
+    One legend below the panels lists every label of every panel. A panel's title is
+    ``titles[env]`` where given, else :func:`setting_title` with the paper's panel letter from
+    ``panels`` (e.g. :data:`is_core.report.FIG3_PANELS`).
     """
     import matplotlib.pyplot as plt
 
@@ -63,7 +78,7 @@ def plot_learning_curves(curves: pd.DataFrame, envs: Sequence[str], labels: Sequ
         if off_scale:
             ax.text(0.02, 0.97, "off the scale: " + ", ".join(off_scale), transform=ax.transAxes, ha="left", va="top",
                     fontsize=8, color="dimgray")
-        ax.set_title((titles or {}).get(env, env))
+        ax.set_title((titles or {}).get(env) or setting_title(env, (panels or {}).get(env)))
         ax.set_xlabel("environment steps")
         ax.set_ylabel(value_name)
         ax.grid(alpha=0.3)

@@ -240,6 +240,8 @@ def combine(rows: Sequence[dict]) -> dict:
 
 
 FIG3_ENVS = ("PP-N2-v0", "PP-N3-v0", "PP-N4-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")
+#: each Fig. 3 setting's panel letter in the paper, (a)-(f)
+FIG3_PANELS = dict(zip(FIG3_ENVS, "abcdef"))
 #: A claim judged by looking at a figure, not by a statistic.
 QUALITATIVE = "qualitative: judged on the figure's page"
 

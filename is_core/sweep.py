@@ -378,10 +378,10 @@ def run_rates(df) -> "pd.DataFrame":
 
 def _family_and_agents(env: str) -> tuple[str, int]:
     """``PP-N3-PO-v0`` -> ``("PP-PO", 3)``; an id without ``-N<k>`` is its own family with one agent."""
-    import re
+    from .envs import parse_id
 
-    m = re.fullmatch(r"([A-Za-z]+)-N(\d+)(-PO)?-v\d+", env)
-    return (m.group(1) + (m.group(3) or ""), int(m.group(2))) if m else (env, 1)
+    parts = parse_id(env)
+    return (parts[0] + ("-PO" if parts[2] else ""), parts[1]) if parts else (env, 1)
 
 
 def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str) -> float | None:

@@ -59,8 +59,11 @@ def test_no_stored_run_at_all_gives_empty_curves_and_six_empty_panels():
     c = learning_curves(pd.DataFrame())
     assert c.empty and list(c.columns) == ["env", "label", "step", "mean", "low", "high", "n_seeds"]
     envs = ["PP-N2-v0", "PP-N3-v0", "PP-N4-v0", "CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0"]
-    fig = plot_learning_curves(c, envs, references={e: {"random": 0.0} for e in envs}, ncols=3)
-    assert len(fig.axes) == 6 and [a.get_title() for a in fig.axes] == envs  # the paper's 2 x 3 layout
+    from is_core.report import FIG3_PANELS
+
+    fig = plot_learning_curves(c, envs, references={e: {"random": 0.0} for e in envs}, ncols=3, panels=FIG3_PANELS)
+    assert len(fig.axes) == 6 and [a.get_title() for a in fig.axes] == [  # the paper's 2 x 3 layout
+        "(a) PP, N = 2", "(b) PP, N = 3", "(c) PP, N = 4", "(d) CN, N = 3", "(e) TJ, N = 3", "(f) TJ, N = 4"]
     assert all(any(t.get_text() == "no stored run" for t in a.texts) for a in fig.axes)
     plt.close(fig)
 
@@ -76,3 +79,20 @@ def test_learning_curves_count_a_seed_stored_by_two_runs_once():
     c = learning_curves(pd.DataFrame(rows))
     assert len(c) == 1 and c["n_seeds"].iloc[0] == 5
     assert (c["mean"].iloc[0], c["low"].iloc[0], c["high"].iloc[0]) == pytest.approx(mean_ci95(values))
+
+
+def test_panel_titles_name_the_setting_as_the_paper_does():
+    from is_core.figures import setting_title
+    from is_core.report import FIG3_PANELS
+
+    from is_core.envs import parse_id
+
+    assert parse_id("PP-N3-PO-v0") == ("PP", 3, True) and parse_id("TJ-N4-v0") == ("TJ", 4, False)
+    assert parse_id("custom-env") is None
+    assert setting_title("PP-N3-PO-v0") == "PP, N = 3, partially observable"
+    assert setting_title("TJ-N4-v0", "f") == "(f) TJ, N = 4"
+    assert setting_title("custom-env") == "custom-env"
+    df = pd.concat([curves("PP-N4-v0", "MADDPG", 1.0), curves("CN-N3-v0", "IS", -10.0)])
+    fig = plot_learning_curves(df, ["PP-N4-v0", "CN-N3-v0"], panels=FIG3_PANELS, titles={"CN-N3-v0": "mine"})
+    assert [ax.get_title() for ax in fig.axes[:2]] == ["(c) PP, N = 4", "mine"]
+    plt.close(fig)

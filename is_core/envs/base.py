@@ -319,6 +319,15 @@ def register(id: str, cls: type, description: str, **kwargs) -> None:
     _REGISTRY[id] = EnvSpec(id=id, cls=cls, kwargs=dict(kwargs), description=description)
 
 
+def parse_id(id: str) -> tuple[str, int, bool] | None:
+    """The parts of a paper-style id: ``"PP-N3-PO-v0"`` -> ``("PP", 3, True)`` (task family, number
+    of agents, partially observable); ``None`` for an id of another form."""
+    import re
+
+    m = re.fullmatch(r"([A-Za-z]+)-N(\d+)(-PO)?-v\d+", id)
+    return (m.group(1), int(m.group(2)), bool(m.group(3))) if m else None
+
+
 def registered_ids() -> list[str]:
     return list(_REGISTRY)
 
