@@ -292,6 +292,49 @@ def coverage_table(df: pd.DataFrame, references: Mapping[str, Mapping[str, float
     return pd.DataFrame(rows)
 
 
+def gain_by_seed(df: pd.DataFrame, env: str, label: str, last: int = 3, fraction: float = 0.5) -> pd.Series | None:
+    """Per seed, how much ``label``'s return on ``env`` rose over the end of its run: the final
+    performance (mean over the last ``last`` evaluations) minus the mean over the ``last``
+    evaluations that end at ``fraction`` of the run's steps (0.5: the second half); ``None`` when
+    there is no such run. A seed stored by two runs counts once (:func:`one_run_per_seed`)."""
+    if not 0 < fraction < 1:
+        raise ValueError(f"fraction must lie strictly between 0 and 1, got {fraction}")
+    g = one_run_per_seed(df[(df["env"] == env) & (df["label"] == label)])
+    if g.empty:
+        return None
+    steps = sorted(g["step"].unique())
+    mid = [s for s in steps if s <= fraction * steps[-1]][-last:]
+    if not mid:
+        return None
+    end = g[g["step"].isin(steps[-last:])].groupby("seed")["eval_return"].mean()
+    start = g[g["step"].isin(mid)].groupby("seed")["eval_return"].mean()
+    return end - start
+
+
+def trend_table(df: pd.DataFrame, envs: Sequence[str] = FIG3_ENVS,
+                schemes: Sequence[str] = ("MADDPG",) + BASELINES[1:] + ("IS",), last: int = 3,
+                fraction: float = 0.5) -> pd.DataFrame:
+    """Are the curves still rising? One row per stored (setting, scheme): its steps, the gain of
+    :func:`gain_by_seed` (final performance minus the performance at ``fraction`` of the run) with
+    its 95% interval over seeds, and the trend: *rising* when the interval lies above zero,
+    *falling* when below, *flat or undecided* when it contains zero. A setting whose schemes are
+    still rising at the end of their runs is one where a longer budget can change the verdicts."""
+    from .experiments import mean_ci95
+
+    rows = []
+    for env in envs:
+        for lab in schemes:
+            x = gain_by_seed(df, env, lab, last, fraction)
+            if x is None:
+                continue
+            m, lo, hi = mean_ci95(list(x))
+            end = int(one_run_per_seed(df[(df["env"] == env) & (df["label"] == lab)])["step"].max())
+            trend = "rising" if lo > 0 else "falling" if hi < 0 else "flat or undecided"
+            rows.append({"setting": env, "scheme": lab, "steps": end, "seeds": len(x),
+                         "gain": f"{m:+.1f} [{lo:.1f}, {hi:.1f}]", "trend": trend, "mean": m, "low": lo, "high": hi})
+    return pd.DataFrame(rows, columns=["setting", "scheme", "steps", "seeds", "gain", "trend", "mean", "low", "high"])
+
+
 def _per_env(check, df, envs, a, b, last):
     return combine([_labelled(e, check(df, e, a, b, last)) for e in envs])
 

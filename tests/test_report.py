@@ -268,3 +268,32 @@ def test_a_seeds_final_and_early_performance_read_one_run_never_an_average_of_tw
     assert early_per_seed(df, "PP-N2-v0", "IS") == pytest.approx([0, 1, 2])  # 1,000-4,000 steps: both runs hold them
     # cut at 4,000 steps both runs end there with 3 seeds: the tie goes to the first name, never to 50.5
     assert final_per_seed(df[df["step"] <= 4000], "PP-N2-v0", "IS") == pytest.approx([0, 1, 2])
+
+
+def _curve_runs(env="PP-N2-v0", label="MADDPG", slope=1.0, seeds=(0, 1, 2), steps=10, run="a", offset=0.0):
+    rows = [{"env": env, "label": label, "seed": s, "step": k * 1000, "run": run,
+             "eval_return": slope * k + s + offset} for s in seeds for k in range(1, steps + 1)]
+    return pd.DataFrame(rows)
+
+
+def test_the_gain_over_the_second_half_and_the_trend_of_each_stored_curve():
+    from is_core.report import gain_by_seed, trend_table
+
+    rising = _curve_runs(label="MADDPG", slope=1.0)
+    falling = _curve_runs(label="IS", slope=-2.0)
+    noisy = _curve_runs(label="DIAL", slope=0.0)
+    noisy.loc[noisy["seed"] == 1, "eval_return"] += noisy.loc[noisy["seed"] == 1, "step"] / 1000  # one seed rises
+    noisy.loc[noisy["seed"] == 2, "eval_return"] -= noisy.loc[noisy["seed"] == 2, "step"] / 1000  # one falls
+    shorter = _curve_runs(label="MADDPG", slope=10.0, seeds=(0,), steps=6, run="b")  # a shorter run of seed 0: not read
+    df = pd.concat([rising, falling, noisy, shorter], ignore_index=True)
+    # final (steps 8-10k: mean 9 + seed) minus the three evaluations ending at 5,000 steps (mean 4 + seed)
+    assert gain_by_seed(df, "PP-N2-v0", "MADDPG").tolist() == [5.0, 5.0, 5.0]
+    assert gain_by_seed(df, "PP-N2-v0", "IS").tolist() == [-10.0, -10.0, -10.0]
+    assert gain_by_seed(df, "PP-N2-v0", "IS", fraction=0.8).tolist() == [-4.0, -4.0, -4.0]  # from steps 6-8k
+    assert gain_by_seed(df, "PP-N2-v0", "ATOC") is None
+    t = trend_table(df, envs=["PP-N2-v0"], schemes=["MADDPG", "DIAL", "IS", "ATOC"]).set_index("scheme")
+    assert t["trend"].to_dict() == {"MADDPG": "rising", "DIAL": "flat or undecided", "IS": "falling"}
+    assert t.loc["MADDPG", "gain"] == "+5.0 [5.0, 5.0]" and t.loc["MADDPG", "steps"] == 10_000
+    assert t.loc["DIAL", "mean"] == pytest.approx(0.0) and t.loc["DIAL", "low"] < 0 < t.loc["DIAL", "high"]
+    with pytest.raises(ValueError, match="strictly between 0 and 1"):
+        gain_by_seed(df, "PP-N2-v0", "MADDPG", fraction=1.0)
