@@ -315,3 +315,22 @@ def test_the_fig3_page_lists_the_stored_runs_per_setting_and_budget(short_runs):
         e = ends[ends["env"] == env]
         row = f"| {names[env]} | {cell(set(e[e['end'] >= 50_000]['label']))} | {cell(set(e[e['end'] >= 100_000]['label']))} |"
         assert row in text, f"book/experiments/fig3.md should list {env} as: {row}"
+
+
+def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
+    """The bullet "Are the curves still rising?" quotes report.trend_table on the stored runs."""
+    from is_core.report import trend_table
+
+    t = trend_table(short_runs[short_runs["label"].isin(SIX)])
+    text = (BOOK / "reproduction.md").read_text()
+    bullet = next(line for line in text.splitlines() if line.startswith("- **Are the curves still rising?**"))
+    pp = t[t["setting"].isin(["PP-N2-v0", "PP-N3-v0"])]
+    assert len(pp) == 12 and (pp["trend"] == "rising").all() and (pp["steps"] == 50_000).all()
+    lo, hi = pp.loc[pp["mean"].idxmin()], pp.loc[pp["mean"].idxmax()]
+    assert (lo["scheme"], lo["setting"], hi["scheme"], hi["setting"]) == ("MADDPG", "PP-N2-v0", "Comm-OA", "PP-N3-v0")
+    assert f"from {lo['gain']} (MADDPG on PP $N=2$) to {hi['gain']} (Comm-OA on PP $N=3$)" in bullet
+    tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
+    assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
+    pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
+    assert pp4.index[pp4["trend"] == "rising"].tolist() == ["IS"] and pp4.loc["IS", "steps"] == 100_000
+    assert f"only IS is rising at 100,000 steps, {pp4.loc['IS', 'gain']}" in bullet
