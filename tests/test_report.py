@@ -297,3 +297,10 @@ def test_the_gain_over_the_second_half_and_the_trend_of_each_stored_curve():
     assert t.loc["DIAL", "mean"] == pytest.approx(0.0) and t.loc["DIAL", "low"] < 0 < t.loc["DIAL", "high"]
     with pytest.raises(ValueError, match="strictly between 0 and 1"):
         gain_by_seed(df, "PP-N2-v0", "MADDPG", fraction=1.0)
+    from is_core.report import trend_grid
+
+    grid = trend_grid(t.reset_index(), envs=["PP-N2-v0", "CN-N3-v0"], schemes=["MADDPG", "IS", "DIAL"])
+    assert grid.columns.tolist() == ["MADDPG", "IS", "DIAL"] and grid.index.tolist() == ["PP-N2-v0", "CN-N3-v0"]
+    assert grid.loc["PP-N2-v0", "MADDPG"] == "+5.0 [5.0, 5.0] rising at 10,000"
+    assert grid.loc["PP-N2-v0", "IS"].endswith(" falling at 10,000") and grid.loc["PP-N2-v0", "DIAL"].endswith(" flat at 10,000")
+    assert (grid.loc["CN-N3-v0"] == "not stored").all()
