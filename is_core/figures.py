@@ -44,7 +44,11 @@ def plot_learning_curves(curves: pd.DataFrame, envs: Sequence[str], labels: Sequ
     ncols = min(ncols, len(envs))
     nrows = -(-len(envs) // ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.8 * ncols, 3.6 * nrows), squeeze=False)
-    labels = list(labels) if labels is not None else list(dict.fromkeys(curves["label"]))
+    if labels is None:  # the paper's order (MADDPG, DIAL, TarMAC, Comm-OA, ATOC, IS), then the others as they come
+        seen = list(dict.fromkeys(curves["label"]))
+        paper = list(SCHEME_COLORS)
+        labels = sorted(seen, key=lambda lab: (paper.index(lab) if lab in paper else len(paper), seen.index(lab)))
+    labels = list(labels)
     legend: dict[str, object] = {}
     for k, env in enumerate(envs):
         ax = axes[k // ncols][k % ncols]

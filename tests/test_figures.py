@@ -96,3 +96,8 @@ def test_panel_titles_name_the_setting_as_the_paper_does():
     fig = plot_learning_curves(df, ["PP-N4-v0", "CN-N3-v0"], panels=FIG3_PANELS, titles={"CN-N3-v0": "mine"})
     assert [ax.get_title() for ax in fig.axes[:2]] == ["(c) PP, N = 4", "mine"]
     plt.close(fig)
+    # the legend lists the schemes in the paper's order, whatever order the curves come in
+    df = pd.concat([curves("PP-N2-v0", lab, 1.0) for lab in ("ATOC", "IS (H=3)", "Comm-OA", "IS", "MADDPG", "DIAL")])
+    fig = plot_learning_curves(df, ["PP-N2-v0"])
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["MADDPG", "DIAL", "Comm-OA", "ATOC", "IS", "IS (H=3)"]
+    plt.close(fig)
