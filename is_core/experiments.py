@@ -195,6 +195,14 @@ def describe_runs(df: pd.DataFrame) -> str:
     return "; ".join(parts) + "."
 
 
+def describe_budgets(df: pd.DataFrame, requested: int) -> str:
+    """A caption's count of the curves (setting, scheme) stored, by the budget each reached:
+    "36 of 36 curves stored (29 at 50,000 steps, 7 at 100,000 steps)"."""
+    ends = df.groupby(["env", "label"])["step"].max().value_counts().sort_index() if len(df) else pd.Series(dtype=int)
+    at = ", ".join(f"{n} at {s:,} steps" for s, n in ends.items())
+    return f"{int(ends.sum())} of {requested} curves stored" + (f" ({at})" if at else "")
+
+
 def imagination_error(record: dict, n_agents: int) -> np.ndarray:
     """How far agents' imagined positions are from where every agent really was (PP).
 

@@ -412,5 +412,10 @@ def test_stored_at_longest_draws_each_scheme_from_its_longest_stored_run():
     assert (end >= 50_000).all() and len(end) == 12
     mad = df[(df["env"] == "PP-N4-v0") & (df["label"] == "MADDPG")]
     assert mad["run"].unique().tolist() == ["PP-N4-v0__maddpg__100000steps__seeds0-1-2-3-4__short"]
+    from is_core.experiments import describe_budgets
+
+    n100 = int((end == 100_000).sum())
+    assert describe_budgets(df, grid) == f"12 of 12 curves stored ({12 - n100} at 50,000 steps, {n100} at 100,000 steps)"
+    assert describe_budgets(df.iloc[:0], 36) == "0 of 36 curves stored"
     with pytest.raises(ValueError, match="at least one sweep profile"):
         sweep.stored_at_longest(names, [], root)
