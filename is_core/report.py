@@ -273,7 +273,9 @@ def coverage_table(df: pd.DataFrame, references: Mapping[str, Mapping[str, float
         if stored and fewest_seeds < seeds:
             lacks.append(f"{fewest_seeds} < {seeds} seeds")
         if stored and fewest_steps < steps:
-            lacks.append(f"{fewest_steps:,} < {steps:,} steps")
+            short = [s for s in stored if int(g.loc[g["label"] == s, "step"].max()) < steps]
+            named = "" if len(short) == len(stored) else ", ".join(short) + " at "  # name them when only some fall short
+            lacks.append(f"{named}{fewest_steps:,} < {steps:,} steps")
         row = {"setting": env, "schemes stored": f"{len(stored)}/{len(schemes)}", "fewest seeds": fewest_seeds,
                "fewest steps": fewest_steps}
         for lab in above:

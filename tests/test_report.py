@@ -200,6 +200,12 @@ def test_coverage_table_says_which_settings_meet_the_bar_and_what_the_others_lac
     assert t.loc["PP-N3-v0", "bar"] == "not met: 1 scheme(s) not stored; IS not above random"
     assert t.loc["TJ-N3-v0", "fewest seeds"] == 3 and t.loc["TJ-N3-v0", "fewest steps"] == 50_000
     assert t.loc["TJ-N3-v0", "bar"] == "not met: 3 < 5 seeds; 50,000 < 100,000 steps"
+    # CN-N3: four schemes at 100,000 steps, DIAL and TarMAC at 50,000: the bar names the two
+    mixed = pd.concat([runs({lab: [10.0, 11.0, 12.0, 13.0, 14.0] for lab in six if lab not in ("DIAL", "TarMAC")}, env="CN-N3-v0",
+                            steps=steps),
+                       runs({lab: [10.0, 11.0, 12.0, 13.0, 14.0] for lab in ("DIAL", "TarMAC")}, env="CN-N3-v0", steps=(25_000, 50_000))])
+    m = coverage_table(mixed, {"CN-N3-v0": {"random": 1.0, "heuristic": 20.0}}, envs=("CN-N3-v0",)).set_index("setting")
+    assert m.loc["CN-N3-v0", "bar"] == "not met: DIAL, TarMAC at 50,000 < 100,000 steps"
 
 
 def _run_rows(run: str, label: str, seeds, steps, value, env="PP-N2-v0") -> list[dict]:
