@@ -24,7 +24,7 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 PP_N4 = SIX
 PP_N4_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
-CN_N3_100K = ("MADDPG", "Comm-OA", "ATOC", "IS")
+CN_N3_100K = ("MADDPG", "TarMAC", "Comm-OA", "ATOC", "IS")
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -279,7 +279,7 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
 
 
 @pytest.mark.parametrize("env, label, same", [("CN-N3-v0", "MADDPG", True), ("CN-N3-v0", "Comm-OA", True),
-                                              ("CN-N3-v0", "ATOC", True), ("CN-N3-v0", "IS", True),
+                                              ("CN-N3-v0", "ATOC", True), ("CN-N3-v0", "IS", True), ("CN-N3-v0", "TarMAC", True),
                                               ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
                                               ("PP-N4-v0", "Comm-OA", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
@@ -291,7 +291,7 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     identical = all((m[c].fillna(0) == m[c + "_new"].fillna(0)).all() for c in ("eval_return", "critic_loss", "q_mean", "actor_loss"))
     assert identical == same
     text = (BOOK / "rerun.md").read_text()
-    assert ("the four on CN $N=3$ (MADDPG, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
+    assert ("the five on CN $N=3$ (MADDPG, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
             "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not") in text
 
 
