@@ -340,9 +340,9 @@ def trend_table(df: pd.DataFrame, envs: Sequence[str] = FIG3_ENVS,
 def trend_grid(trends: pd.DataFrame, envs: Sequence[str] = FIG3_ENVS,
                schemes: Sequence[str] = ("MADDPG",) + BASELINES[1:] + ("IS",)) -> pd.DataFrame:
     """:func:`trend_table` as a grid in the paper's order, settings down and schemes across; a cell
-    reads "+12.9 [5.7, 20.1] rising at 50,000" (the gain, the trend's first word, the run's steps),
-    or "not stored"."""
-    cells = {(r.setting, r.scheme): f"{r.gain} {r.trend.split()[0]} at {r.steps:,}" for r in trends.itertuples()}
+    reads "+12.9 [5.7, 20.1] rising at 50,000" (the gain, the trend, the run's steps), or "not
+    stored"."""
+    cells = {(r.setting, r.scheme): f"{r.gain} {r.trend} at {r.steps:,}" for r in trends.itertuples()}
     return pd.DataFrame([[cells.get((e, s), "not stored") for s in schemes] for e in envs],
                         index=pd.Index(list(envs), name="setting"), columns=list(schemes))
 

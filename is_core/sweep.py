@@ -221,21 +221,21 @@ def stored_at_longest(names: Sequence[str], profiles: Sequence[str], root: str |
     longest budget stored for it, say 100,000 steps where the ``short-100k`` run is stored and
     50,000 where only the ``short`` one is. Returns the metrics frame, the number of runs of the
     grid (the requests of ``names``) and the base config of the first profile."""
+    import pandas as pd
+
     from .experiments import ensure_runs
     from .report import one_run_per_seed
 
     if not profiles:
         raise ValueError("stored_at_longest needs at least one sweep profile, e.g. ['short', 'short-100k']")
-    import pandas as pd
-
-    frames, grid, base0 = [], None, None
+    frames = []
     for profile in profiles:
         requests, seeds, steps, base = figure_runs(names, profile, schemes=schemes)
-        grid, base0 = (grid or len(requests)), (base0 or base)
         frames.append(ensure_runs(requests, resolve_results(root), seeds=seeds, steps=steps, base=base,
                                   train_missing=False))
-    df = pd.concat([f for f in frames if len(f)], ignore_index=True) if any(len(f) for f in frames) else frames[0]
-    return one_run_per_seed(df), grid, base0
+    stored = [f for f in frames if len(f)]
+    first, _, _, base0 = figure_runs(names, profiles[0], schemes=schemes)
+    return one_run_per_seed(pd.concat(stored, ignore_index=True) if stored else frames[0]), len(first), base0
 
 
 def select(job_list: Sequence[Job], match: Sequence[str] = ()) -> list[Job]:

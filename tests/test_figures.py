@@ -82,10 +82,9 @@ def test_learning_curves_count_a_seed_stored_by_two_runs_once():
 
 
 def test_panel_titles_name_the_setting_as_the_paper_does():
+    from is_core.envs import parse_id
     from is_core.figures import setting_title
     from is_core.report import FIG3_PANELS
-
-    from is_core.envs import parse_id
 
     assert parse_id("PP-N3-PO-v0") == ("PP", 3, True) and parse_id("TJ-N4-v0") == ("TJ", 4, False)
     assert parse_id("custom-env") is None

@@ -308,5 +308,5 @@ def test_the_gain_over_the_second_half_and_the_trend_of_each_stored_curve():
     grid = trend_grid(t.reset_index(), envs=["PP-N2-v0", "CN-N3-v0"], schemes=["MADDPG", "IS", "DIAL"])
     assert grid.columns.tolist() == ["MADDPG", "IS", "DIAL"] and grid.index.tolist() == ["PP-N2-v0", "CN-N3-v0"]
     assert grid.loc["PP-N2-v0", "MADDPG"] == "+5.0 [5.0, 5.0] rising at 10,000"
-    assert grid.loc["PP-N2-v0", "IS"].endswith(" falling at 10,000") and grid.loc["PP-N2-v0", "DIAL"].endswith(" flat at 10,000")
+    assert grid.loc["PP-N2-v0", "IS"].endswith(" falling at 10,000") and grid.loc["PP-N2-v0", "DIAL"].endswith(" flat or undecided at 10,000")
     assert (grid.loc["CN-N3-v0"] == "not stored").all()
