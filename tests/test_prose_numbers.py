@@ -338,3 +338,8 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
     assert pp4.index[pp4["trend"] == "rising"].tolist() == ["IS"] and pp4.loc["IS", "steps"] == 100_000
     assert f"only IS is rising at 100,000 steps, {pp4.loc['IS', 'gain']}" in bullet
+    # the CN N=3 bullet: MADDPG hardly moved after 50,000 steps, Comm-OA and ATOC kept rising
+    cn = t[t["setting"] == "CN-N3-v0"].set_index("scheme")
+    assert cn.loc[["MADDPG", "Comm-OA", "ATOC"], "trend"].tolist() == ["flat or undecided", "rising", "rising"]
+    assert (f"{cn.loc['MADDPG', 'gain']} for MADDPG, {cn.loc['Comm-OA', 'gain']} for Comm-OA, "
+            f"{cn.loc['ATOC', 'gain']} for ATOC") in text
