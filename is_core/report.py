@@ -266,14 +266,15 @@ def coverage_table(df: pd.DataFrame, references: Mapping[str, Mapping[str, float
         g = df[df["env"] == env]
         stored = [s for s in schemes if (g["label"] == s).any()]
         fewest_seeds = min((g.loc[g["label"] == s, "seed"].nunique() for s in stored), default=0)
-        fewest_steps = min((int(g.loc[g["label"] == s, "step"].max()) for s in stored), default=0)
+        ends = {s: int(g.loc[g["label"] == s, "step"].max()) for s in stored}
+        fewest_steps = min(ends.values(), default=0)
         lacks = []
         if len(stored) < len(schemes):
             lacks.append(f"{len(schemes) - len(stored)} scheme(s) not stored")
         if stored and fewest_seeds < seeds:
             lacks.append(f"{fewest_seeds} < {seeds} seeds")
         if stored and fewest_steps < steps:
-            short = [s for s in stored if int(g.loc[g["label"] == s, "step"].max()) < steps]
+            short = [s for s in stored if ends[s] < steps]
             named = "" if len(short) == len(stored) else ", ".join(short) + " at "  # name them when only some fall short
             lacks.append(f"{named}{fewest_steps:,} < {steps:,} steps")
         row = {"setting": env, "schemes stored": f"{len(stored)}/{len(schemes)}", "fewest seeds": fewest_seeds,
@@ -308,9 +309,8 @@ def gain_by_seed(df: pd.DataFrame, env: str, label: str, last: int = 3, fraction
     mid = [s for s in steps if s <= fraction * steps[-1]][-last:]
     if not mid:
         return None
-    end = g[g["step"].isin(steps[-last:])].groupby("seed")["eval_return"].mean()
     start = g[g["step"].isin(mid)].groupby("seed")["eval_return"].mean()
-    return end - start
+    return final_by_seed(g, env, label, last) - start
 
 
 def trend_table(df: pd.DataFrame, envs: Sequence[str] = FIG3_ENVS,
