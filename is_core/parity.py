@@ -437,6 +437,17 @@ def our_curves(results: str | Path, env: str = "PP-N2-v0", scheme: str = "is", r
     return out.sort_values(["source", "seed", "step"], key=lambda c: c.map(order) if c.name == "source" else c, ignore_index=True)
 
 
+#: MADDPG beside them, with the paper preset: the baseline the paper measures IS against, at the same budget
+MADDPG_RECIPES = {"": "ours, MADDPG, paper preset"}
+
+
+def curves_beside_authors(results: str | Path, env: str = "PP-N2-v0") -> pd.DataFrame:
+    """The authors' curves (:func:`load_anchors`), our IS runs of each recipe of :data:`OUR_RECIPES`
+    and our MADDPG runs of :data:`MADDPG_RECIPES`, in one frame (one ``source`` each)."""
+    return pd.concat([load_anchors(), our_curves(results, env), our_curves(results, env, "maddpg", MADDPG_RECIPES)],
+                     ignore_index=True)
+
+
 #: the bar of the parity issue over WINDOW: mean training return and mean Q of our seeds at least these
 BAR = {"train_return": 5.0, "q_mean": 10.0}
 

@@ -135,8 +135,9 @@ def _experiments() -> dict[str, Experiment]:
                          tuple(Request(env, "maddpg", preset=p, steps=50_000, seeds=(0, 1, 2))
                                for env in ("PP-N3-v0", "CN-N3-v0") for p in ("book", "short"))))
     ex.append(Experiment("authors-parity", "IS on PP-N2 beside the authors' curve: the authors and paper presets, 3 seeds, "
-                         "100,000 steps",
-                         tuple(Request("PP-N2-v0", "is", preset=p, steps=100_000, seeds=(0, 1, 2)) for p in ("authors", "book"))))
+                         "100,000 steps (the authors' curve's length), and MADDPG with the paper preset beside them",
+                         tuple(Request("PP-N2-v0", "is", preset=p, steps=100_000, seeds=(0, 1, 2)) for p in ("authors", "book"))
+                         + (Request("PP-N2-v0", "maddpg", preset="book", steps=100_000, seeds=(0, 1, 2)),)))
     return {e.name: e for e in ex}
 
 

@@ -331,3 +331,31 @@ def test_authors_preset_trains_every_scheme(scheme):
     assert tr.updates == 6 * 13
     last = tr.metrics[-1]
     assert np.isfinite(last["q_mean"]) and np.isfinite(last["critic_loss"]) and np.isfinite(last["actor_grad_norm"])
+
+
+def _curve_run(root, name, preset_name, scheme, total, seeds):
+    from is_core.runs import write_config, write_metrics
+
+    cfg = preset(preset_name, env="PP-N2-v0", scheme=scheme, seeds=seeds, total_steps=total).resolve()
+    run = root / name
+    run.mkdir(parents=True)
+    write_config(run, cfg, {})
+    write_metrics(run, [{"step": st, "seed": s, "scheme": scheme, "env": "PP-N2-v0", "eval_return": float(total),
+                         "train_return": 1.0, "q_mean": 2.0} for s in seeds for st in (total // 2, total)])
+
+
+def test_the_authors_curve_is_drawn_beside_our_is_recipes_and_paper_maddpg(tmp_path):
+    """One source per recipe, each from its longest run: IS with the authors and paper presets, and
+    MADDPG with the paper preset only (not its shorter paper-preset run, not a longer `short` run)."""
+    _curve_run(tmp_path, "is_book", "book", "is", 100_000, (0, 1, 2))
+    _curve_run(tmp_path, "is_authors", "authors", "is", 100_000, (0, 1, 2))
+    _curve_run(tmp_path, "maddpg_book_50k", "book", "maddpg", 50_000, (0, 1, 2, 3, 4))
+    _curve_run(tmp_path, "maddpg_book_100k", "book", "maddpg", 100_000, (0, 1, 2))
+    _curve_run(tmp_path, "maddpg_short", "short", "maddpg", 200_000, (0, 1, 2))
+    c = parity.curves_beside_authors(tmp_path)
+    assert list(dict.fromkeys(c["source"])) == ["authors", "ours, authors preset", "ours, paper preset",
+                                                "ours, MADDPG, paper preset"]
+    m = c[c["source"] == "ours, MADDPG, paper preset"]
+    assert set(m["seed"]) == {0, 1, 2} and sorted(set(m["step"])) == [50_000, 100_000] and (m["eval_return"] == 100_000).all()
+    a = c[c["source"] == "authors"].reset_index(drop=True)
+    assert a[["seed", "step", *parity.CURVE_COLUMNS]].equals(parity.load_anchors()[["seed", "step", *parity.CURVE_COLUMNS]])
