@@ -63,6 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--keep", default=DEFAULT_KEEP,
                     help=f"where `store` put finished runs' checkpoints: a longer job continues a shorter finished run "
                          f"whose checkpoint is in its folder or here (default {DEFAULT_KEEP})")
+    sw.add_argument("--device", default="cpu", help="torch device every job trains on, e.g. cuda (default cpu; refused up front "
+                    "where this machine has no such device)")
     sw.add_argument("--dry-run", action="store_true", help="print the jobs, their state and an estimated CPU time; train nothing")
     st = sub.add_parser("store", help="before committing a results root: move the finished runs' checkpoints, and the "
                                       "weights no page of the book reads, to a git-ignored folder",
@@ -145,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 0
             if not args.names:
                 parser.error("sweep: name one or more experiments (see --list)")
-            job_list = sweep.select(sweep.jobs(args.names, args.profile, args.results), args.match)
+            job_list = sweep.select(sweep.jobs(args.names, args.profile, args.results, args.device), args.match)
         except ValueError as e:
             parser.error(str(e))
         if args.dry_run:

@@ -40,7 +40,7 @@ from pathlib import Path
 import torch
 
 from . import maddpg
-from .config import ROUND1_VALUES, preset
+from .config import ROUND1_VALUES, check_device, preset
 from .maddpg import MADDPG
 from .runs import cpu_count, cpu_name
 from .schemes.base import SchemeContext
@@ -457,7 +457,7 @@ def run_cases(cases: list[Case], peak: Case, repeats: int, seconds: float, sync)
 
 
 def main(argv=None) -> str:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m is_core.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads for every case (default 1)")
     ap.add_argument("--repeats", type=int, default=5, help="timings per case, round-robin over the cases")
     ap.add_argument("--seconds", type=float, default=1.0, help="target length of one timing")
@@ -474,6 +474,10 @@ def main(argv=None) -> str:
                     help="instead: torch.profiler tables of the IS update and of the collection step, to profile.md next to --out")
     ap.add_argument("--compile", action="store_true", help="with --ablations: also torch.compile (COMPILE_MODE='default'; minutes of compilation)")
     args = ap.parse_args(argv)
+    try:
+        check_device(args.device)
+    except ValueError as e:
+        ap.error(str(e))
     if args.quick:
         args.repeats, args.seconds, args.seeds, args.end_to_end_seeds = 2, 0.2, [1, 2], [1]
     torch.set_num_threads(args.threads)

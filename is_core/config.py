@@ -182,15 +182,7 @@ class TrainConfig:
             need(getattr(self, name) in allowed, name, f"allowed: {', '.join(allowed)}")
 
     def _check_device(self) -> None:
-        import torch
-
-        try:
-            dev = torch.device(self.device)
-        except RuntimeError as e:
-            raise ValueError(f"device: {self.device!r} is not a torch device ({e}); e.g. cpu or cuda") from None
-        if dev.type == "cuda" and not torch.cuda.is_available():
-            raise ValueError(f"device: {self.device!r} is not available on this machine (torch.cuda.is_available() is False: "
-                             f"no CUDA device or a CPU-only torch build); use device=cpu")
+        check_device(self.device)
 
     @property
     def min_replay_rows(self) -> int:
@@ -330,6 +322,19 @@ NON_RECIPE_FIELDS = ("env", "scheme", "seeds", "total_steps", "eval_every", "eva
 def recipe_fields(cfg: TrainConfig) -> dict[str, Any]:
     """The fields of ``cfg`` that make its training maths (everything but :data:`NON_RECIPE_FIELDS`)."""
     return {k: v for k, v in cfg.to_dict().items() if k not in NON_RECIPE_FIELDS}
+
+
+def check_device(device: str) -> None:
+    """Refuse a device this machine cannot use, with a ValueError that says why and what to use."""
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except RuntimeError as e:
+        raise ValueError(f"device: {device!r} is not a torch device ({e}); e.g. cpu or cuda") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device: {device!r} is not available on this machine (torch.cuda.is_available() is False: "
+                         f"no CUDA device or a CPU-only torch build); use device=cpu")
 
 
 def recipe_name(cfg: TrainConfig) -> str:

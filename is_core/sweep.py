@@ -168,9 +168,10 @@ def _profile_of(names: Sequence[str], profile: str) -> Profile:
     return PROFILES[profile]
 
 
-def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "book/results") -> list[Job]:
+def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "book/results", device: str = "cpu") -> list[Job]:
     """The jobs of the named experiments under ``profile``, without duplicates (two experiments
-    that need the same run share its job)."""
+    that need the same run share its job), each to train on ``device`` (not part of a run's recipe
+    or folder name: a run trained on a GPU is stored where its CPU twin would be)."""
     prof = _profile_of(names, profile)
     root = resolve_results(results)
     out: dict[str, Job] = {}
@@ -181,7 +182,7 @@ def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "boo
             steps = r.steps if (own and r.steps) else prof.steps
             seeds = r.seeds if (own and r.seeds) else prof.seeds
             cfg = RunRequest(r.env, r.scheme, r.horizon, r.attention).config(base, seeds, steps)
-            cfg = cfg.replace(progress=False, threads=1, **dict(r.overrides)).resolve()
+            cfg = cfg.replace(progress=False, threads=1, device=device, **dict(r.overrides)).resolve()
             run_dir = root / run_name(cfg)
             out.setdefault(run_dir.name, Job(name, cfg, run_dir))
     return list(out.values())

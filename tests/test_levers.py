@@ -68,3 +68,17 @@ def test_cuda_is_refused_up_front_without_a_device():
         preset("paper", device="cuda").resolve()
     with pytest.raises(ValueError, match="not a torch device"):
         preset("paper", device="gpu0").resolve()
+
+
+def test_the_benchmark_refuses_cuda_up_front_without_a_device(monkeypatch, capsys):
+    """As a new user would try it: `python -m is_core.bench --device cuda --quick` on a CPU machine
+    exits with the usage error and the reason, before any case is built (no traceback)."""
+    from is_core import bench
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(bench, "load_reference", lambda: pytest.fail("the benchmark started before refusing the device"))
+    with pytest.raises(SystemExit) as exit_:
+        bench.main(["--device", "cuda", "--quick", "--out", "-"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "python -m is_core.bench: error: device: 'cuda' is not available on this machine" in err and "use device=cpu" in err

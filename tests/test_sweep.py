@@ -194,6 +194,25 @@ def test_cli_list_and_dry_run(tmp_path, capsys):
     assert capsys.readouterr().out.count("missing") == 1
 
 
+def test_sweep_device_reaches_every_job_and_leaves_the_folders_alone(tmp_path, monkeypatch, capsys):
+    """``--device cuda`` trains every job on the GPU, in the folder its CPU twin would have (the device
+    is not part of a recipe); on a machine without CUDA the sweep refuses it before any job starts."""
+    import torch
+
+    from is_core.__main__ import main
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(SystemExit) as exit_:
+        main(["sweep", "fig6-pp-n3", "--profile", "ci", "--results", str(tmp_path), "--device", "cuda", "--dry-run"])
+    assert exit_.value.code == 2 and "device: 'cuda' is not available on this machine" in capsys.readouterr().err
+    cpu = sweep.jobs(["fig6-pp-n3"], "ci", tmp_path)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    gpu = sweep.jobs(["fig6-pp-n3"], "ci", tmp_path, device="cuda")
+    assert [j.config.device for j in cpu] == ["cpu"] * 3 and [j.config.device for j in gpu] == ["cuda"] * 3
+    assert [j.run_dir for j in gpu] == [j.run_dir for j in cpu]
+    assert [j.config.replace(device="cpu") for j in gpu] == [j.config for j in cpu]
+
+
 def test_cli_profile_choices_are_the_sweep_profiles(capsys):
     from is_core.__main__ import main
     from is_core.sweep import PROFILES
