@@ -24,7 +24,7 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 PP_N4 = SIX
 PP_N4_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
-CN_N3_100K = ("MADDPG", "TarMAC", "Comm-OA", "ATOC", "IS")
+CN_N3_100K = SIX
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -67,8 +67,8 @@ QUOTED: dict[str, list[tuple]] = {
                             + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K]
                             + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
                             + [("diff", e, "IS", "MADDPG") for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")]
-                            + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC")]
-                            + [("diff@", "CN-N3-v0", a, "MADDPG", 50_000) for a in ("ATOC", "IS")]),
+                            + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC")]
+                            + [("diff@", "CN-N3-v0", a, "MADDPG", 50_000) for a in ("DIAL", "ATOC", "IS")]),
     "experiments/fig4.md": (
         [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")]
         + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("IS (H=3)", "IS", "IS (H=7)")]
@@ -280,6 +280,7 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
 
 @pytest.mark.parametrize("env, label, same", [("CN-N3-v0", "MADDPG", True), ("CN-N3-v0", "Comm-OA", True),
                                               ("CN-N3-v0", "ATOC", True), ("CN-N3-v0", "IS", True), ("CN-N3-v0", "TarMAC", True),
+                                              ("CN-N3-v0", "DIAL", True),
                                               ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
                                               ("PP-N4-v0", "Comm-OA", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
@@ -291,7 +292,7 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     identical = all((m[c].fillna(0) == m[c + "_new"].fillna(0)).all() for c in ("eval_return", "critic_loss", "q_mean", "actor_loss"))
     assert identical == same
     text = (BOOK / "rerun.md").read_text()
-    assert ("the five on CN $N=3$ (MADDPG, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
+    assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
             "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not") in text
 
 
@@ -338,8 +339,8 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
     assert pp4.index[pp4["trend"] == "rising"].tolist() == ["IS"] and pp4.loc["IS", "steps"] == 100_000
     assert f"only IS is rising at 100,000 steps, {pp4.loc['IS', 'gain']}" in bullet
-    # the CN N=3 bullet: MADDPG hardly moved after 50,000 steps, Comm-OA and ATOC kept rising
+    # the CN N=3 bullet: MADDPG hardly moved after 50,000 steps, the four communication baselines kept rising
     cn = t[t["setting"] == "CN-N3-v0"].set_index("scheme")
-    assert cn.loc[["MADDPG", "Comm-OA", "ATOC"], "trend"].tolist() == ["flat or undecided", "rising", "rising"]
-    assert (f"{cn.loc['MADDPG', 'gain']} for MADDPG, {cn.loc['Comm-OA', 'gain']} for Comm-OA, "
-            f"{cn.loc['ATOC', 'gain']} for ATOC") in text
+    assert cn.loc[list(SIX), "trend"].tolist() == ["flat or undecided"] + ["rising"] * 4 + ["flat or undecided"]
+    assert (f"{cn.loc['MADDPG', 'gain']} for MADDPG, {cn.loc['DIAL', 'gain']} for DIAL, {cn.loc['TarMAC', 'gain']} for TarMAC, "
+            f"{cn.loc['Comm-OA', 'gain']} for Comm-OA, {cn.loc['ATOC', 'gain']} for ATOC; IS's {cn.loc['IS', 'gain']} is undecided") in text
