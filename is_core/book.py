@@ -331,7 +331,8 @@ def _execute(name: str, params: dict[str, ParamValue], profile: str, notebook_di
     return dst
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The driver's command line (``python -m is_core.book --help``)."""
     parser = argparse.ArgumentParser(
         prog="python -m is_core.book",
         description="Execute the book's notebooks with papermill into book/executed/.",
@@ -343,6 +344,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--notebook-dir", type=Path, default=NOTEBOOK_DIR, help=argparse.SUPPRESS)
     parser.add_argument("--output-dir", type=Path, default=OUTPUT_DIR, help="where executed copies go (default: book/executed)")
     parser.add_argument("--list", action="store_true", help="list the notebooks and their parameters, then exit")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     try:
         if args.list:
