@@ -23,6 +23,8 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: (the prose quotes them at 100,000 and at 50,000 steps)
 PP_N4 = SIX
 PP_N4_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
+#: the schemes stored at 100,000 steps on PP N=2 (quoted at 100,000 and at 50,000 steps)
+PP_N2_100K = ("MADDPG", "IS")
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
 
@@ -36,6 +38,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("final", "PP-N3-PO-v0", "IS"), ("final", "TJ-N3-v0", "IS (H=3)"), ("final", "TJ-N3-v0", "IS (H=7)")]
         + [("diff", "PP-N2-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
+        + [("final@", "PP-N2-v0", lab, 50_000) for lab in PP_N2_100K] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
         + [("diff", "PP-N3-v0", a, "MADDPG") for a in ("IS", "DIAL", "TarMAC", "ATOC", "Comm-OA")]
         + [("diff", e, "IS", "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
@@ -83,6 +86,7 @@ QUOTED: dict[str, list[tuple]] = {
     ),
     "experiments/fig6.md": (
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
+        + [("final@", "PP-N2-v0", lab, 50_000) for lab in PP_N2_100K] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
         + [("diff", e, a, b) for e in ("PP-N2-v0", "PP-N3-v0") for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"),
                                                                           ("IS", "MADDPG"))]
     ),
@@ -330,10 +334,16 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     text = (BOOK / "reproduction.md").read_text()
     bullet = next(line for line in text.splitlines() if line.startswith("- **Are the curves still rising?**"))
     pp = t[t["setting"].isin(["PP-N2-v0", "PP-N3-v0"])]
-    assert len(pp) == 12 and (pp["trend"] == "rising").all() and (pp["steps"] == 50_000).all()
-    lo, hi = pp.loc[pp["mean"].idxmin()], pp.loc[pp["mean"].idxmax()]
-    assert (lo["scheme"], lo["setting"], hi["scheme"], hi["setting"]) == ("MADDPG", "PP-N2-v0", "Comm-OA", "PP-N3-v0")
-    assert f"from {lo['gain']} (MADDPG on PP $N=2$) to {hi['gain']} (Comm-OA on PP $N=3$)" in bullet
+    assert len(pp) == 12 and (pp["trend"] == "rising").all()
+    names = {"PP-N2-v0": "PP $N=2$", "PP-N3-v0": "PP $N=3$"}
+    at50 = pp[pp["steps"] == 50_000]
+    lo, hi = at50.loc[at50["mean"].idxmin()], at50.loc[at50["mean"].idxmax()]
+    assert (f"the 50,000-step ones from {lo['gain']} ({lo['scheme']} on {names[lo['setting']]}) to {hi['gain']} "
+            f"({hi['scheme']} on {names[hi['setting']]})") in bullet
+    at100 = pp[pp["steps"] == 100_000]
+    assert set(at100["setting"]) == {"PP-N2-v0"}, "the bullet names the 100,000-step curves of PP N=2 only"
+    listed = " and ".join(f"{r.scheme} {r.gain}" for r in at100.itertuples())
+    assert f"the 100,000-step ones of PP $N=2$ by {listed} over their second half" in bullet
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
