@@ -354,3 +354,26 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert cn.loc[list(SIX), "trend"].tolist() == ["flat or undecided"] + ["rising"] * 4 + ["flat or undecided"]
     assert (f"{cn.loc['MADDPG', 'gain']} for MADDPG, {cn.loc['DIAL', 'gain']} for DIAL, {cn.loc['TarMAC', 'gain']} for TarMAC, "
             f"{cn.loc['Comm-OA', 'gain']} for Comm-OA, {cn.loc['ATOC', 'gain']} for ATOC; IS's {cn.loc['IS', 'gain']} is undecided") in text
+
+
+def test_the_authors_code_page_quotes_the_parity_window_and_paper_maddpg():
+    """book/authors_code.md's table "The curve": per source, each seed's mean test return, training
+    return and Q over the comparison window, as parity.window_summary gives them; and the final
+    performance of the paper preset's MADDPG and IS at 100,000 steps (3 seeds) with their difference."""
+    from is_core import parity
+
+    s = parity.window_summary(parity.curves_beside_authors(BOOK / "results"), parity.WINDOW)
+    text = (BOOK / "authors_code.md").read_text()
+    rows = {"authors": "the authors' code, seeds 0 and 1", "ours, authors preset": "ours, `authors` preset, seeds 0-2",
+            "ours, paper preset": "ours, `paper` preset, seeds 0-2", "ours, MADDPG, paper preset": "ours, MADDPG, `paper` preset, seeds 0-2"}
+    for source, name in rows.items():
+        g = s[s["source"] == source].sort_values("seed")
+        cells = [", ".join(f"{v:.2f}" for v in g["eval_return"]), ", ".join(f"{v:.2f}" for v in g["train_return"]),
+                 ", ".join(f"{v:.1f}" for v in g["q_mean"])]
+        assert f"| {name} | {' | '.join(cells)} |" in text, f"authors_code.md should have the row {name}: {cells}"
+    runs = load_results(BOOK / "results", recipe="")
+    d = runs[(runs["env"] == "PP-N2-v0") & runs["run"].str.endswith("__100000steps__seeds0-1-2")]
+    assert sorted(d["label"].unique()) == ["IS", "MADDPG"]
+    m, i = report.final_per_seed(d, "PP-N2-v0", "MADDPG"), report.final_per_seed(d, "PP-N2-v0", "IS")
+    assert (f"it ends at {report.quote(m)} at 100,000 steps" in text and f"IS at {report.quote(i)}" in text
+            and f"IS minus MADDPG is {report.quote_difference(i, m)}" in text)
