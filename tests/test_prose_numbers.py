@@ -24,7 +24,7 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 PP_N4 = SIX
 PP_N4_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
 #: the schemes stored at 100,000 steps on PP N=2 (quoted at 100,000 and at 50,000 steps)
-PP_N2_100K = ("MADDPG", "IS")
+PP_N2_100K = SIX
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
 
@@ -38,7 +38,9 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("final", "PP-N3-PO-v0", "IS"), ("final", "TJ-N3-v0", "IS (H=3)"), ("final", "TJ-N3-v0", "IS (H=7)")]
         + [("diff", "PP-N2-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
-        + [("final@", "PP-N2-v0", lab, 50_000) for lab in PP_N2_100K] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
+        + [("final@", "PP-N2-v0", lab, 50_000) for lab in PP_N2_100K]
+        + [("diff@", "PP-N2-v0", a, "MADDPG", 50_000) for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
+        + [("diff", "PP-N2-v0", "IS", b) for b in ("DIAL", "TarMAC", "Comm-OA", "ATOC")]
         + [("diff", "PP-N3-v0", a, "MADDPG") for a in ("IS", "DIAL", "TarMAC", "ATOC", "Comm-OA")]
         + [("diff", e, "IS", "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
@@ -86,7 +88,7 @@ QUOTED: dict[str, list[tuple]] = {
     ),
     "experiments/fig6.md": (
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
-        + [("final@", "PP-N2-v0", lab, 50_000) for lab in PP_N2_100K] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
+        + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
         + [("diff", e, a, b) for e in ("PP-N2-v0", "PP-N3-v0") for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"),
                                                                           ("IS", "MADDPG"))]
     ),
@@ -284,7 +286,9 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
 
 @pytest.mark.parametrize("env, label, same", [("CN-N3-v0", "MADDPG", True), ("CN-N3-v0", "Comm-OA", True),
                                               ("CN-N3-v0", "ATOC", True), ("CN-N3-v0", "IS", True), ("CN-N3-v0", "TarMAC", True),
-                                              ("CN-N3-v0", "DIAL", True),
+                                              ("CN-N3-v0", "DIAL", True), ("PP-N2-v0", "MADDPG", True),
+                                              ("PP-N2-v0", "TarMAC", True), ("PP-N2-v0", "Comm-OA", True),
+                                              ("PP-N2-v0", "ATOC", True), ("PP-N2-v0", "IS", True), ("PP-N2-v0", "DIAL", False),
                                               ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
                                               ("PP-N4-v0", "Comm-OA", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
@@ -297,7 +301,8 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     assert identical == same
     text = (BOOK / "rerun.md").read_text()
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
-            "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not") in text
+            "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
+            "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
 
 
 def test_the_fig3_page_lists_the_stored_runs_per_setting_and_budget(short_runs):
@@ -377,3 +382,19 @@ def test_the_authors_code_page_quotes_the_parity_window_and_paper_maddpg():
     m, i = report.final_per_seed(d, "PP-N2-v0", "MADDPG"), report.final_per_seed(d, "PP-N2-v0", "IS")
     assert (f"it ends at {report.quote(m)} at 100,000 steps" in text and f"IS at {report.quote(i)}" in text
             and f"IS minus MADDPG is {report.quote_difference(i, m)}" in text)
+
+
+def test_the_rerun_page_quotes_where_pp_n2_dial_parts_from_its_stored_run(short_runs):
+    """PP N=2's DIAL retrained: seeds 0-2 repeat the stored 50,000-step run, seeds 3 and 4 part at
+    the first evaluation after the updates start; the page quotes seed 3 there."""
+    old, new = stored_and_retrained(short_runs, "PP-N2-v0", "DIAL")
+    m = old.merge(new, on=["seed", "step"], suffixes=("", "_new"))
+    cols = ("eval_return", "critic_loss", "q_mean", "actor_loss")
+    same = {s: all((g[c].fillna(0) == g[c + "_new"].fillna(0)).all() for c in cols) for s, g in m.groupby("seed")}
+    assert same == {0: True, 1: True, 2: True, 3: False, 4: False}
+    r = m[(m["seed"] == 3) & (m["step"] == 12_500)].iloc[0]
+    assert (m[(m["seed"] == 3) & (m["step"] == 10_000)][["q_mean", "eval_return"]].values
+            == m[(m["seed"] == 3) & (m["step"] == 10_000)][["q_mean_new", "eval_return_new"]].values).all()
+    text = (BOOK / "rerun.md").read_text()
+    assert (f"seed 3 at 12,500 steps: mean $Q$ {r['q_mean_new']:.6f} against the stored {r['q_mean']:.6f}, "
+            f"an evaluation return of {r['eval_return_new']:.1f} against {r['eval_return']:.1f}") in text
