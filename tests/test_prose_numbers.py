@@ -42,6 +42,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff@", "PP-N2-v0", a, "MADDPG", 50_000) for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
         + [("diff", "PP-N2-v0", "IS", b) for b in ("DIAL", "TarMAC", "Comm-OA", "ATOC")]
         + [("diff", "PP-N3-v0", a, "MADDPG") for a in ("IS", "DIAL", "TarMAC", "ATOC", "Comm-OA")]
+        + [("final@", "PP-N3-v0", "MADDPG", 50_000)]
         + [("diff", e, "IS", "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
            ("diff", "TJ-N3-v0", "Comm-OA", "MADDPG")]
@@ -89,6 +90,7 @@ QUOTED: dict[str, list[tuple]] = {
     "experiments/fig6.md": (
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
+        + [("final@", "PP-N3-v0", "MADDPG", 50_000)]
         + [("diff", e, a, b) for e in ("PP-N2-v0", "PP-N3-v0") for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"),
                                                                           ("IS", "MADDPG"))]
     ),
@@ -289,6 +291,7 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("CN-N3-v0", "DIAL", True), ("PP-N2-v0", "MADDPG", True),
                                               ("PP-N2-v0", "TarMAC", True), ("PP-N2-v0", "Comm-OA", True),
                                               ("PP-N2-v0", "ATOC", True), ("PP-N2-v0", "IS", True), ("PP-N2-v0", "DIAL", False),
+                                              ("PP-N3-v0", "MADDPG", True),
                                               ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
                                               ("PP-N4-v0", "Comm-OA", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
@@ -300,6 +303,8 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     identical = all((m[c].fillna(0) == m[c + "_new"].fillna(0)).all() for c in ("eval_return", "critic_loss", "q_mean", "actor_loss"))
     assert identical == same
     text = (BOOK / "rerun.md").read_text()
+    if env == "PP-N3-v0":
+        assert f"PP $N=3$'s {label} repeated its stored run bit for bit" in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
             "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
@@ -346,9 +351,11 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert (f"the 50,000-step ones from {lo['gain']} ({lo['scheme']} on {names[lo['setting']]}) to {hi['gain']} "
             f"({hi['scheme']} on {names[hi['setting']]})") in bullet
     at100 = pp[pp["steps"] == 100_000]
-    assert set(at100["setting"]) == {"PP-N2-v0"}, "the bullet names the 100,000-step curves of PP N=2 only"
-    listed = " and ".join(f"{r.scheme} {r.gain}" for r in at100.itertuples())
-    assert f"the 100,000-step ones of PP $N=2$ by {listed} over their second half" in bullet
+    pp2, pp3 = at100[at100["setting"] == "PP-N2-v0"], at100[at100["setting"] == "PP-N3-v0"]
+    assert len(pp2) == 6 and pp3["scheme"].tolist() == ["MADDPG"], "the bullet names PP N=2's six and PP N=3's MADDPG"
+    listed = " and ".join(f"{r.scheme} {r.gain}" for r in pp2.itertuples())
+    assert (f"the 100,000-step ones of PP $N=2$ by {listed} over their second half, "
+            f"and PP $N=3$'s MADDPG by {pp3['gain'].iloc[0]}") in bullet
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
