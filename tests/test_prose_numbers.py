@@ -405,3 +405,19 @@ def test_the_rerun_page_quotes_where_pp_n2_dial_parts_from_its_stored_run(short_
     text = (BOOK / "rerun.md").read_text()
     assert (f"seed 3 at 12,500 steps: mean $Q$ {r['q_mean_new']:.6f} against the stored {r['q_mean']:.6f}, "
             f"an evaluation return of {r['eval_return_new']:.1f} against {r['eval_return']:.1f}") in text
+
+
+def test_the_fig3_cost_table_quotes_the_pp_n2_training_wall_times():
+    """The cost table's note on PP N=2: the 100,000-step runs' first 50,000 steps (training wall
+    time at 50,000 steps, as logged) against the stored 50,000-step runs' whole time."""
+    from is_core.runs import load_metrics
+
+    def wall(run):
+        m = load_metrics(BOOK / "results" / run)
+        return m.loc[m["step"] == 50_000, "wall_time_s"].iloc[0]
+
+    new = [wall(f"PP-N2-v0__{s}__100000steps__seeds0-1-2-3-4__short") for s in ("is-H5", "maddpg")]
+    old = [wall(f"PP-N2-v0__{s}__50000steps__seeds0-1-2-3-4__short") for s in ("is-H5", "maddpg")]
+    text = (BOOK / "experiments" / "fig3.md").read_text()
+    assert (f"took {new[0]:,.0f} s and {new[1]:,.0f} s of training wall time here against those runs' "
+            f"{old[0]:,.0f} s and {old[1]:,.0f} s") in text
