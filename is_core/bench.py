@@ -456,7 +456,8 @@ def run_cases(cases: list[Case], peak: Case, repeats: int, seconds: float, sync)
         print(f"round {r + 1}/{repeats} done", file=sys.stderr, flush=True)
 
 
-def main(argv=None) -> str:
+def build_parser() -> argparse.ArgumentParser:
+    """The benchmark's command line (``python -m is_core.bench --help``)."""
     ap = argparse.ArgumentParser(prog="python -m is_core.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads for every case (default 1)")
     ap.add_argument("--repeats", type=int, default=5, help="timings per case, round-robin over the cases")
@@ -473,6 +474,11 @@ def main(argv=None) -> str:
     ap.add_argument("--profile", action="store_true",
                     help="instead: torch.profiler tables of the IS update and of the collection step, to profile.md next to --out")
     ap.add_argument("--compile", action="store_true", help="with --ablations: also torch.compile (COMPILE_MODE='default'; minutes of compilation)")
+    return ap
+
+
+def main(argv=None) -> str:
+    ap = build_parser()
     args = ap.parse_args(argv)
     try:
         check_device(args.device)

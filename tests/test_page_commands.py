@@ -1,5 +1,5 @@
 """Every command line the book and the README print for a reader to copy (`python -m is_core ...`,
-`python -m is_core.book ...`) is one the code accepts: the arguments parse, the experiments and
+`python -m is_core.book ...`, `python -m is_core.bench ...`) is one the code accepts: the arguments parse, the experiments and
 profiles of a sweep exist, and the notebook parameters of a driver call are declared (the
 driver's own validation, without executing anything)."""
 from __future__ import annotations
@@ -25,7 +25,7 @@ def _commands():
         lines += re.findall(r"`(python -m is_core[^`]*)`", re.sub(r"```.*?```", "", text, flags=re.S))
         for line in lines:
             line = line.split(" #")[0].strip()
-            if re.match(r"python -m is_core(\.book)?( |$)", line) and not PLACEHOLDER.search(line):
+            if re.match(r"python -m is_core(\.book|\.bench)?( |$)", line) and not PLACEHOLDER.search(line):
                 found.append((page.relative_to(ROOT).as_posix(), line))
     return sorted(set(found))
 
@@ -41,6 +41,12 @@ def test_the_pages_print_commands_to_check():
 @pytest.mark.parametrize("page, line", COMMANDS, ids=[f"{p}: {c}" for p, c in COMMANDS])
 def test_every_printed_command_is_accepted(page, line):
     argv = shlex.split(line)[3:]
+    if line.startswith("python -m is_core.bench"):
+        from is_core import bench
+
+        args = bench.build_parser().parse_args(argv)
+        assert args.device in ("cpu", "cuda"), f"{page}: {line!r}"
+        return
     if line.startswith("python -m is_core.book"):
         from is_core import book
 
