@@ -354,6 +354,14 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     pp2, pp3 = at100[at100["setting"] == "PP-N2-v0"], at100[at100["setting"] == "PP-N3-v0"]
     assert len(pp2) == 6 and pp3["scheme"].tolist() == ["MADDPG"], "the bullet names PP N=2's six and PP N=3's MADDPG"
     listed = " and ".join(f"{r.scheme} {r.gain}" for r in pp2.itertuples())
+    # the PP N=2 bullet: the smallest and the largest gain over the second half at 100,000 steps
+    lo2, hi2 = pp2.loc[pp2["mean"].idxmin()], pp2.loc[pp2["mean"].idxmax()]
+    assert (lo2["scheme"], hi2["scheme"], lo2["mean"] > 26) == ("DIAL", "MADDPG", True)
+    d2 = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N2-v0"])
+    tripled = report.final_per_seed(d2, "PP-N2-v0", "MADDPG").mean() / report.final_per_seed(
+        d2[d2["step"] <= 50_000], "PP-N2-v0", "MADDPG").mean()
+    assert 2.5 < tripled < 3.0, f"MADDPG on PP N=2 grew {tripled:.2f}x from 50,000 to 100,000 steps ('nearly tripled')"
+    assert f"every scheme gained from {lo2['gain']} (DIAL) to {hi2['gain']} (MADDPG, which nearly tripled)" in text
     assert (f"the 100,000-step ones of PP $N=2$ by {listed} over their second half, "
             f"and PP $N=3$'s MADDPG by {pp3['gain'].iloc[0]}") in bullet
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
