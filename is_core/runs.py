@@ -74,6 +74,25 @@ def machine_facts() -> dict[str, Any]:
     return {"cpu": cpu_name(), "cpu_capability": torch.backends.cpu.get_cpu_capability(), "cores": cpu_count()}
 
 
+def machine_differences(run_dir: str | Path) -> list[str]:
+    """How this machine differs from the one that trained ``run_dir`` (its ``config.json``
+    ``machine`` record), in the facts that can change float rounding: the vector instruction set
+    of torch's kernels and the CPU's model. ``[]`` when they agree or the folder predates the record.
+    Measured (book: how to re-run): PP N=2's DIAL, stored from a machine whose kernels ran AVX2,
+    repeats bit for bit here only with ``ATEN_CPU_CAPABILITY=avx2``."""
+    recorded = json.loads((Path(run_dir) / "config.json").read_text()).get("machine")
+    if not recorded:
+        return []
+    here = machine_facts()
+    out = []
+    if recorded.get("cpu_capability") != here["cpu_capability"]:
+        out.append(f"torch's CPU kernels ran {recorded.get('cpu_capability')} there and run {here['cpu_capability']} here "
+                   f"(ATEN_CPU_CAPABILITY={str(recorded.get('cpu_capability')).lower()} selects the recorded one, where this CPU has it)")
+    if recorded.get("cpu") != here["cpu"]:
+        out.append(f"the CPU was {recorded.get('cpu')!r} there and is {here['cpu']!r} here")
+    return out
+
+
 def atomic_write_bytes(path: Path, write) -> None:
     """Write through ``write(file_object)`` into ``path`` atomically."""
     path = Path(path)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -26,7 +27,7 @@ from .collect import Collector, SeedEnvs, generators, to_members
 from .config import TrainConfig
 from .maddpg import MADDPG
 from .replay import ReplayBuffer
-from .runs import atomic_write_bytes, load_checkpoint, load_config, save_checkpoint, write_config, write_metrics
+from .runs import atomic_write_bytes, load_checkpoint, load_config, machine_differences, save_checkpoint, write_config, write_metrics
 from .schemes.base import SchemeContext
 
 
@@ -124,6 +125,10 @@ class Trainer:
                 if not (self.run_dir / "checkpoint.pt").exists():
                     raise ValueError(f"--resume: {self.run_dir} holds no checkpoint.pt to resume from")
                 self.load(load_checkpoint(self.run_dir, map_location=self.device))
+                if has_run and (diff := machine_differences(self.run_dir)):
+                    warnings.warn(f"{self.run_dir.name}: resumed on another machine than the one that trained it: "
+                                  + "; ".join(diff) + ". The steps from here on may round differently from a run trained "
+                                  "there throughout (float rounding grows into different policies).", stacklevel=2)
             elif has_run:
                 raise ValueError(f"run folder {self.run_dir} already holds a run; pass resume=True (--resume) to continue it, or choose another folder")
             else:

@@ -429,3 +429,46 @@ def test_the_fig3_cost_table_quotes_the_pp_n2_training_wall_times():
     text = (BOOK / "experiments" / "fig3.md").read_text()
     assert (f"took {new[0]:,.0f} s and {new[1]:,.0f} s of training wall time here against those runs' "
             f"{old[0]:,.0f} s and {old[1]:,.0f} s") in text
+
+
+RETRAIN_CHECKS = BOOK / "retrain_checks"
+LOGGED = ["eval_return", "train_return", "critic_loss", "actor_loss", "auxiliary_loss", "q_mean",
+          "actor_grad_norm", "action_saturation", "pre_tanh_abs", "updates"]
+
+
+def _same_numbers(a, b) -> bool:
+    m = a.merge(b, on=["seed", "step"], suffixes=("", "_b"))
+    return len(m) == len(a) and all((m[c].fillna(0) == m[c + "_b"].fillna(0)).all() for c in LOGGED)
+
+
+@pytest.mark.parametrize("folder, stored, repeats", [
+    ("PP-N2-v0__dial__12500steps__seeds0-1-2-3-4__short__avx2", "PP-N2-v0__dial__50000steps__seeds0-1-2-3-4__short", True),
+    ("PP-N4-v0__comm_oa__12500steps__seeds0-1-2-3-4__short__avx2", "PP-N4-v0__comm_oa__50000steps__seeds0-1-2-3-4__short", False),
+])
+def test_the_rerun_page_quotes_the_retrains_with_torchs_kernels_at_avx2(folder, stored, repeats):
+    """book/rerun.md: with torch's kernels at AVX2 this machine repeats PP N=2's stored DIAL run bit
+    for bit (all five seeds, every logged number of the first 12,500 steps), and does not repeat PP
+    N=4's stored Comm-OA run, whose AVX2 retrain is bit for bit the AVX512 one. The check folders hold
+    the stored run's config (but the length) and record AVX2; the page prints the command that made each."""
+    import json
+
+    from is_core.runs import load_metrics
+
+    run = RETRAIN_CHECKS / folder
+    record = json.loads((run / "config.json").read_text())
+    assert record["machine"]["cpu_capability"] == "AVX2"
+    ref = json.loads((BOOK / "results" / stored / "config.json").read_text())["config"]
+    assert {k: v for k, v in record["config"].items() if record["config"][k] != ref.get(k)} == {"total_steps": 12_500}
+    assert record["config"]["threads"] == 1  # the preset pins one thread: the thread count is not what differs
+    mine = load_metrics(run)
+    assert sorted(mine["seed"].unique()) == [0, 1, 2, 3, 4] and mine["step"].max() == 12_500
+    old = load_metrics(BOOK / "results" / stored)
+    assert _same_numbers(mine, old[old["step"] <= 12_500]) == repeats
+    if not repeats:  # the AVX512 retrain of 100,000 steps, trained from the start on this machine
+        new = load_metrics(BOOK / "results" / stored.replace("50000steps", "100000steps"))
+        assert _same_numbers(mine, new[new["step"] <= 12_500])
+    env, scheme = folder.split("__")[:2]
+    text = " ".join((BOOK / "rerun.md").read_text().split())
+    assert (f"python -m is_core train --preset short --env {env} --scheme {scheme} --seeds 0 1 2 3 4 --total-steps 12500 "
+            f"--out book/retrain_checks/{folder}`") in text
+    assert "it repeats all five seeds of the stored run bit for bit" in text

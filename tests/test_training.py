@@ -229,3 +229,33 @@ def test_the_cpu_time_of_training_is_logged_and_a_checkpoint_without_it_gives_na
     again = Trainer(cfg)
     again.load(state)
     assert math.isnan(again.cpu_time) and again.wall_time == trainer.wall_time
+
+
+def test_resuming_on_another_machine_warns_with_what_differs(tmp_path):
+    """A run folder records the machine that trained it; resuming it where torch's kernels dispatch to
+    another instruction set (or the CPU differs) warns, naming both and the variable that selects
+    the recorded set, since the remaining steps may round differently. Same machine: no warning."""
+    import warnings
+
+    from is_core.runs import machine_differences, machine_facts
+
+    cfg = preset("tiny", scheme="maddpg", **{**SMALL, "total_steps": 1000})
+    run = tmp_path / "run"
+    train(cfg, run)
+    assert machine_differences(run) == []
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Trainer(cfg, run, resume=True)  # the same machine: silent
+    record = json.loads((run / "config.json").read_text())
+    here = machine_facts()
+    other = "AVX2" if here["cpu_capability"] != "AVX2" else "AVX512"
+    record["machine"] = {**here, "cpu_capability": other, "cpu": "Some Other CPU"}
+    (run / "config.json").write_text(json.dumps(record))
+    diff = machine_differences(run)
+    assert len(diff) == 2 and f"ran {other} there and run {here['cpu_capability']} here" in diff[0]
+    assert f"ATEN_CPU_CAPABILITY={other.lower()}" in diff[0] and "'Some Other CPU'" in diff[1]
+    with pytest.warns(UserWarning, match=f"resumed on another machine.*{other}"):
+        Trainer(cfg, run, resume=True)
+    del record["machine"]  # a folder from before the record: nothing to compare
+    (run / "config.json").write_text(json.dumps(record))
+    assert machine_differences(run) == []
