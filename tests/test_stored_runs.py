@@ -139,3 +139,24 @@ def test_table1_reads_the_longest_is_run_of_each_setting():
     df = pd.DataFrame({"env": ["A"] * 4 + ["B"] * 2, "label": ["IS", "IS", "IS", "MADDPG", "IS", "IS"],
                        "run": ["a50", "a100", "a100", "m", "b1", "b2"], "step": [50, 50, 100, 300, 10, 10]})
     assert longest_run(df, "IS").to_dict() == {"A": "a100", "B": "b1"}
+
+
+@pytest.mark.parametrize("notebook", ["table1", "fig5"])
+def test_the_runs_table1_and_fig5_evaluate_under_the_book_profile_hold_their_weights(notebook):
+    """Under the book profile Table 1 and Fig. 5 read each seed's longest stored IS run (short and
+    short-100k), and evaluate its weights: those folders must keep ``weights.pt`` after ``store``
+    (which keeps only the longest run's). A notebook that read the 50,000-step run beside a stored
+    100,000-step one would find no weights."""
+    from is_core.book import PROFILES
+    from is_core.experiments import longest_run
+    from is_core.sweep import stored_at_longest
+
+    p = PROFILES["book"][notebook]
+    df, _, _ = stored_at_longest(p["experiments"], [p["profile"], p["longer_profile"]], RESULTS, schemes=["is"])
+    if "env" in p:
+        df = df[df["env"] == p["env"]]
+    runs = longest_run(df, "IS")
+    assert len(runs) == (1 if "env" in p else 2)
+    for env, run in runs.items():
+        assert (RESULTS / run / "weights.pt").exists(), f"{notebook} evaluates {run}, stored without weights"
+    assert all(df[df["run"] == r]["step"].max() == df[df["env"] == e]["step"].max() for e, r in runs.items())
