@@ -87,6 +87,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
     ),
+    "experiments/fig5.md": [("final", "PP-N3-v0", "IS")],
     "experiments/fig6.md": (
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
