@@ -91,7 +91,7 @@ QUOTED: dict[str, list[tuple]] = {
     "experiments/fig6.md": (
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
-        + [("final@", "PP-N3-v0", "MADDPG", 50_000)]
+        + [("final@", "PP-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N3-v0", "IS", "MADDPG", 50_000)]
         + [("diff", e, a, b) for e in ("PP-N2-v0", "PP-N3-v0") for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"),
                                                                           ("IS", "MADDPG"))]
     ),
