@@ -473,3 +473,37 @@ def test_the_rerun_page_quotes_the_retrains_with_torchs_kernels_at_avx2(folder, 
     assert (f"python -m is_core train --preset short --env {env} --scheme {scheme} --seeds 0 1 2 3 4 --total-steps 12500 "
             f"--out book/retrain_checks/{folder}`") in text
     assert "it repeats all five seeds of the stored run bit for bit" in text
+
+
+def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_stored_is_runs_give_it():
+    """book/beyond_the_paper.md: the imagination accuracy and attention of the short recipe's IS runs
+    whose weights are stored (the imagination notebook's own functions, 10 episodes per seed)."""
+    from is_core import analysis
+
+    runs = {"PP N=2": "PP-N2-v0__is-H5__100000steps__seeds0-1-2-3-4__short",
+            "PP N=3": "PP-N3-v0__is-H5__100000steps__seeds0-1-2-3-4__short",
+            "PO": "PP-N3-PO-v0__is-H5__50000steps__seeds0-1-2-3-4__short"}
+    assert set(runs.values()) <= set(analysis.stored_runs(BOOK / "results", ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"], ("is",)))
+    acc, att = analysis.imagination_study(BOOK / "results", list(runs.values()), 10)
+    s = analysis.accuracy_summary(acc)
+    assert (s["high"] < 1).all(), "every interval below 1"
+    text = " ".join((BOOK / "beyond_the_paper.md").read_text().split())
+
+    def span(run, q):
+        r = s[(s["run"] == run) & (s["quantity"] == q)]["ratio"]
+        return f"{r.min():.2f} to {r.max():.2f}"
+
+    obs = [span(runs[k], "observation") for k in runs]
+    act = [span(runs[k], "action") for k in runs]
+    assert (f"the observation's ratio is {obs[0]} on PP $N=2$, {obs[1]} on PP $N=3$ and {obs[2]} partially observable, "
+            f"the action's {act[0]}, {act[1]} and {act[2]}") in text
+    steps = analysis.steps_table(acc, att)
+    assert f"({steps['attention'].min():.3f} to {steps['attention'].max():.3f} on every step)" in text
+    check = analysis.reading_check(steps).set_index("run")
+    n2, n3, po = (check.loc[runs[k]] for k in runs)
+    assert (n2["most_attended_k"], n3["most_attended_k"], n2["reading_holds"], n3["reading_holds"]) == (0, 0, False, False)
+    assert f"the best predicted is $k={n2['best_predicted_k']}$ (PP $N=2$) and $k={n3['best_predicted_k']}$ (PP $N=3$)" in text
+    assert po["reading_holds"] and po["most_attended_k"] == 4
+    k0 = steps[(steps["run"] == runs["PO"]) & (steps["k"] == 0)]["attention"].iloc[0]
+    assert f"by {po['farthest_attention']:.3f} of weight against {k0:.3f} for $k=0$" in text
+    assert po["farthest_attention"] - steps[steps["run"] == runs["PO"]]["attention"].drop_duplicates().nlargest(2).iloc[1] < 0.01
