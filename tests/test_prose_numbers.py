@@ -292,7 +292,8 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("CN-N3-v0", "DIAL", True), ("PP-N2-v0", "MADDPG", True),
                                               ("PP-N2-v0", "TarMAC", True), ("PP-N2-v0", "Comm-OA", True),
                                               ("PP-N2-v0", "ATOC", True), ("PP-N2-v0", "IS", True), ("PP-N2-v0", "DIAL", False),
-                                              ("PP-N3-v0", "MADDPG", True),
+                                              ("PP-N3-v0", "MADDPG", True), ("PP-N3-v0", "ATOC", True), ("PP-N3-v0", "IS", True),
+                                              ("PP-N3-v0", "DIAL", True), ("PP-N3-v0", "TarMAC", True),
                                               ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
                                               ("PP-N4-v0", "Comm-OA", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
@@ -305,7 +306,7 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     assert identical == same
     text = (BOOK / "rerun.md").read_text()
     if env == "PP-N3-v0":
-        assert f"PP $N=3$'s {label} repeated its stored run bit for bit" in text
+        assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL and TarMAC." in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
             "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
