@@ -42,7 +42,9 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff@", "PP-N2-v0", a, "MADDPG", 50_000) for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
         + [("diff", "PP-N2-v0", "IS", b) for b in ("DIAL", "TarMAC", "Comm-OA", "ATOC")]
         + [("diff", "PP-N3-v0", a, "MADDPG") for a in ("IS", "DIAL", "TarMAC", "ATOC", "Comm-OA")]
-        + [("final@", "PP-N3-v0", "MADDPG", 50_000)]
+        + [("final@", "PP-N3-v0", lab, 50_000) for lab in SIX]
+        + [("diff@", "PP-N3-v0", a, "MADDPG", 50_000) for a in ("IS", "DIAL", "TarMAC", "ATOC")]
+        + [("diff", "PP-N3-v0", "IS", b) for b in ("DIAL", "TarMAC", "ATOC", "Comm-OA")]
         + [("diff", e, "IS", "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
            ("diff", "TJ-N3-v0", "Comm-OA", "MADDPG")]
@@ -349,13 +351,14 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert len(pp) == 12 and (pp["trend"] == "rising").all()
     names = {"PP-N2-v0": "PP $N=2$", "PP-N3-v0": "PP $N=3$"}
     at50 = pp[pp["steps"] == 50_000]
-    lo, hi = at50.loc[at50["mean"].idxmin()], at50.loc[at50["mean"].idxmax()]
-    assert (f"the 50,000-step ones from {lo['gain']} ({lo['scheme']} on {names[lo['setting']]}) to {hi['gain']} "
-            f"({hi['scheme']} on {names[hi['setting']]})") in bullet
+    assert at50[["setting", "scheme"]].values.tolist() == [["PP-N3-v0", "Comm-OA"]], "the bullet names the one 50,000-step curve"
+    assert (f"the one 50,000-step curve left there, Comm-OA's on {names['PP-N3-v0']}, by {at50['gain'].iloc[0]}") in bullet
     at100 = pp[pp["steps"] == 100_000]
     pp2, pp3 = at100[at100["setting"] == "PP-N2-v0"], at100[at100["setting"] == "PP-N3-v0"]
-    assert len(pp2) == 6 and pp3["scheme"].tolist() == ["MADDPG"], "the bullet names PP N=2's six and PP N=3's MADDPG"
+    assert len(pp2) == 6 and pp3["scheme"].tolist() == ["MADDPG", "DIAL", "TarMAC", "ATOC", "IS"]
     listed = " and ".join(f"{r.scheme} {r.gain}" for r in pp2.itertuples())
+    listed3 = " and ".join(f"{r.scheme} {r.gain}" for r in pp3.itertuples())
+    assert f"those of PP $N=3$ by {listed3}," in bullet
     # the PP N=2 bullet: the smallest and the largest gain over the second half at 100,000 steps
     lo2, hi2 = pp2.loc[pp2["mean"].idxmin()], pp2.loc[pp2["mean"].idxmax()]
     assert (lo2["scheme"], hi2["scheme"], lo2["mean"] > 26) == ("DIAL", "MADDPG", True)
@@ -364,8 +367,7 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
         d2[d2["step"] <= 50_000], "PP-N2-v0", "MADDPG").mean()
     assert 2.5 < tripled < 3.0, f"MADDPG on PP N=2 grew {tripled:.2f}x from 50,000 to 100,000 steps ('nearly tripled')"
     assert f"every scheme gained from {lo2['gain']} (DIAL) to {hi2['gain']} (MADDPG, which nearly tripled)" in text
-    assert (f"the 100,000-step ones of PP $N=2$ by {listed} over their second half, "
-            f"and PP $N=3$'s MADDPG by {pp3['gain'].iloc[0]}") in bullet
+    assert f"The 100,000-step ones of PP $N=2$ rose by {listed} over their second half, " in bullet
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
