@@ -510,3 +510,22 @@ def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_s
     k0 = steps[(steps["run"] == runs["PO"]) & (steps["k"] == 0)]["attention"].iloc[0]
     assert f"by {po['farthest_attention']:.3f} of weight against {k0:.3f} for $k=0$" in text
     assert po["farthest_attention"] - steps[steps["run"] == runs["PO"]]["attention"].drop_duplicates().nlargest(2).iloc[1] < 0.01
+
+
+def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_runs):
+    """The aggregate bullet's reading: IS minus MADDPG excludes zero on PP N=3 at 50,000 and at 100,000
+    steps, and on PP N=2 at 50,000 steps only."""
+    from scipy import stats
+
+    def low(env, steps):
+        d = report.one_run_per_seed(short_runs[short_runs["env"] == env])
+        a, b, bud = report.final_pair(d[d["step"] <= steps], env, "IS", "MADDPG")
+        assert bud == steps
+        r = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+        return r.low
+
+    assert low("PP-N3-v0", 50_000) > 0 and low("PP-N3-v0", 100_000) > 0
+    assert low("PP-N2-v0", 50_000) > 0 and low("PP-N2-v0", 100_000) < 0
+    text = (BOOK / "reproduction.md").read_text()
+    assert ("on PP $N=3$, where IS minus MADDPG excludes zero at 50,000 and at 100,000 steps; "
+            "on PP $N=2$ it did at 50,000 steps only") in text
