@@ -43,7 +43,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff", "PP-N2-v0", "IS", b) for b in ("DIAL", "TarMAC", "Comm-OA", "ATOC")]
         + [("diff", "PP-N3-v0", a, "MADDPG") for a in ("IS", "DIAL", "TarMAC", "ATOC", "Comm-OA")]
         + [("final@", "PP-N3-v0", lab, 50_000) for lab in SIX]
-        + [("diff@", "PP-N3-v0", a, "MADDPG", 50_000) for a in ("IS", "DIAL", "TarMAC", "ATOC")]
+        + [("diff@", "PP-N3-v0", a, "MADDPG", 50_000) for a in ("IS", "DIAL", "TarMAC", "ATOC", "Comm-OA")]
         + [("diff", "PP-N3-v0", "IS", b) for b in ("DIAL", "TarMAC", "ATOC", "Comm-OA")]
         + [("diff", e, "IS", "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
@@ -295,7 +295,7 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("PP-N2-v0", "TarMAC", True), ("PP-N2-v0", "Comm-OA", True),
                                               ("PP-N2-v0", "ATOC", True), ("PP-N2-v0", "IS", True), ("PP-N2-v0", "DIAL", False),
                                               ("PP-N3-v0", "MADDPG", True), ("PP-N3-v0", "ATOC", True), ("PP-N3-v0", "IS", True),
-                                              ("PP-N3-v0", "DIAL", True), ("PP-N3-v0", "TarMAC", True),
+                                              ("PP-N3-v0", "DIAL", True), ("PP-N3-v0", "TarMAC", True), ("PP-N3-v0", "Comm-OA", True),
                                               ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
                                               ("PP-N4-v0", "Comm-OA", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
@@ -308,7 +308,7 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     assert identical == same
     text = (BOOK / "rerun.md").read_text()
     if env == "PP-N3-v0":
-        assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL and TarMAC." in text
+        assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
             "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
@@ -350,15 +350,13 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     pp = t[t["setting"].isin(["PP-N2-v0", "PP-N3-v0"])]
     assert len(pp) == 12 and (pp["trend"] == "rising").all()
     names = {"PP-N2-v0": "PP $N=2$", "PP-N3-v0": "PP $N=3$"}
-    at50 = pp[pp["steps"] == 50_000]
-    assert at50[["setting", "scheme"]].values.tolist() == [["PP-N3-v0", "Comm-OA"]], "the bullet names the one 50,000-step curve"
-    assert (f"the one 50,000-step curve left there, Comm-OA's on {names['PP-N3-v0']}, by {at50['gain'].iloc[0]}") in bullet
+    assert (pp["steps"] == 100_000).all(), "every PP N=2 and N=3 curve is read at 100,000 steps"
     at100 = pp[pp["steps"] == 100_000]
     pp2, pp3 = at100[at100["setting"] == "PP-N2-v0"], at100[at100["setting"] == "PP-N3-v0"]
-    assert len(pp2) == 6 and pp3["scheme"].tolist() == ["MADDPG", "DIAL", "TarMAC", "ATOC", "IS"]
+    assert pp2["scheme"].tolist() == list(SIX) and pp3["scheme"].tolist() == list(SIX)
     listed = " and ".join(f"{r.scheme} {r.gain}" for r in pp2.itertuples())
     listed3 = " and ".join(f"{r.scheme} {r.gain}" for r in pp3.itertuples())
-    assert f"those of PP $N=3$ by {listed3}," in bullet
+    assert f"and those of PP $N=3$ by {listed3}. " in bullet
     # the PP N=2 bullet: the smallest and the largest gain over the second half at 100,000 steps
     lo2, hi2 = pp2.loc[pp2["mean"].idxmin()], pp2.loc[pp2["mean"].idxmax()]
     assert (lo2["scheme"], hi2["scheme"], lo2["mean"] > 26) == ("DIAL", "MADDPG", True)
