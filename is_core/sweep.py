@@ -240,6 +240,23 @@ def stored_at_longest(names: Sequence[str], profiles: Sequence[str], root: str |
     return one_run_per_seed(pd.concat(stored, ignore_index=True) if stored else frames[0]), len(first), base0
 
 
+def runs_to_evaluate(names: Sequence[str], profile: str, root: str | Path, longer_profile: str = "",
+                     schemes: Sequence[str] = ("is",), envs: Sequence[str] = (), train_missing: bool = True):
+    """The metrics of the runs whose weights a page evaluates (Table 1, Fig. 5): with
+    ``longer_profile``, each seed from its longest stored run under ``profile`` and ``longer_profile``
+    (:func:`stored_at_longest`, nothing trained), the run whose ``weights.pt`` ``store`` keeps; without
+    it, the runs of ``profile`` (:func:`is_core.experiments.ensure_runs`, training the missing ones when
+    ``train_missing``). ``envs`` keeps only those environments."""
+    from .experiments import ensure_runs
+
+    if longer_profile:
+        df, _, _ = stored_at_longest(names, [profile, longer_profile], root, schemes=schemes)
+    else:
+        requests, seeds, steps, base = figure_runs(names, profile, envs=envs, schemes=schemes)
+        df = ensure_runs(requests, resolve_results(root), seeds=seeds, steps=steps, base=base, train_missing=train_missing)
+    return df[df["env"].isin(envs)] if envs and len(df) else df
+
+
 def select(job_list: Sequence[Job], match: Sequence[str] = ()) -> list[Job]:
     """The jobs whose run folder name contains every text of ``match`` (all jobs when it is empty);
     an empty selection is an error naming the folders there were."""

@@ -149,12 +149,11 @@ def test_the_runs_table1_and_fig5_evaluate_under_the_book_profile_hold_their_wei
     100,000-step one would find no weights."""
     from is_core.book import PROFILES
     from is_core.experiments import longest_run
-    from is_core.sweep import stored_at_longest
+    from is_core.sweep import runs_to_evaluate
 
     p = PROFILES["book"][notebook]
-    df, _, _ = stored_at_longest(p["experiments"], [p["profile"], p["longer_profile"]], RESULTS, schemes=["is"])
-    if "env" in p:
-        df = df[df["env"] == p["env"]]
+    df = runs_to_evaluate(p["experiments"], p["profile"], RESULTS, p["longer_profile"], envs=[p["env"]] if "env" in p else (),
+                          train_missing=p["train_missing"])  # the notebooks' own call
     runs = longest_run(df, "IS")
     assert len(runs) == (1 if "env" in p else 2)
     for env, run in runs.items():
