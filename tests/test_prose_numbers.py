@@ -527,3 +527,48 @@ def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_run
     text = (BOOK / "reproduction.md").read_text()
     assert ("on PP $N=3$, where IS minus MADDPG excludes zero at 50,000 and at 100,000 steps; "
             "on PP $N=2$ it did at 50,000 steps only") in text
+
+
+#: the schemes' labels in the book -> their run folders' scheme part
+FOLDER_SCHEME = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc",
+                 "IS": "is-H5", "MADDPG-p": "maddpg_p-H5"}
+
+
+def _cost_rows():
+    """The Fig. 3 cost table's rows: (setting, runs, job time) cells."""
+    text = (BOOK / "experiments" / "fig3.md").read_text()
+    table = text.split("### What the runs cost", 1)[1].split("\n## ", 1)[0]
+    rows = [[c.strip() for c in line.strip("|").split(" | ")] for line in table.splitlines()
+            if line.startswith("| ") and not line.startswith(("| setting", "| ---"))]
+    assert len(rows) >= 10
+    return [r[:3] for r in rows]
+
+
+@pytest.mark.parametrize("setting, runs, job", _cost_rows())
+def test_the_fig3_cost_tables_job_times_are_the_runs_own_training_wall_times(setting, runs, job):
+    """Each job time of the cost table (taken from the sweep's log) is its run's training wall time
+    as the run folder logged it (``wall_time_s`` at the last step, less that at the step it was
+    continued from), plus the process's start and last save: between 1.000x and 1.025x. A row of
+    "x.x h in all" is the sum of its runs' wall times, to one decimal of an hour."""
+    from is_core.runs import load_metrics
+
+    m = re.fullmatch(r"(PP|CN|TJ) \$N=(\d)\$, (?:to )?([\d,]+) steps", setting)
+    assert m, setting
+    env, steps = f"{m[1]}-N{m[2]}-v0", int(m[3].replace(",", ""))
+    names = runs.split(" (")[0]
+    labels = list(SIX) if names == "all six" else names.split(", ")
+    start = 50_000 if "continued from 50,000" in runs else None
+
+    def wall(label):
+        metrics = load_metrics(BOOK / "results" / f"{env}__{FOLDER_SCHEME[label]}__{steps}steps__seeds0-1-2-3-4__short")
+        metrics = metrics[metrics["seed"] == metrics["seed"].min()].set_index("step")["wall_time_s"]
+        assert metrics.index.max() == steps
+        return metrics[steps] - (metrics[start] if start else 0.0)
+
+    if job.endswith(" h in all"):
+        assert float(job.split()[0]) == round(sum(wall(lab) for lab in labels) / 3600, 1)
+        return
+    seconds = [int(s.removesuffix(" s").replace(",", "")) for s in job.split(", ")]
+    assert len(seconds) == len(labels)
+    for label, quoted in zip(labels, seconds):
+        assert 1.0 <= quoted / wall(label) <= 1.025, (label, quoted, wall(label))
