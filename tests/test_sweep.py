@@ -438,3 +438,18 @@ def test_stored_at_longest_draws_each_scheme_from_its_longest_stored_run():
     assert describe_budgets(df.iloc[:0], 36) == "0 of 36 curves stored"
     with pytest.raises(ValueError, match="at least one sweep profile"):
         sweep.stored_at_longest(names, [], root)
+
+
+def test_the_paper_300k_profile_trains_the_paper_recipe_to_300000_steps_with_five_seeds(tmp_path):
+    """Issue 14's fallback where the short recipe misses its bar (PP N=4): the `paper` preset as
+    matched to the authors' update, 300,000 steps, seeds 0-4, in folders apart from the short runs'."""
+    from is_core.config import PRESETS, recipe_fields, recipe_name
+
+    jobs = sweep.jobs(["fig3-pp-n4"], "paper-300k", tmp_path)
+    assert len(jobs) == 6
+    for j in jobs:
+        assert j.config.total_steps == 300_000 and tuple(j.config.seeds) == (0, 1, 2, 3, 4)
+        assert recipe_fields(j.config) == recipe_fields(PRESETS["paper"]) and recipe_name(j.config) == ""
+        assert j.run_dir.name.startswith("PP-N4-v0__") and j.run_dir.name.endswith("__300000steps__seeds0-1-2-3-4")
+    short = sweep.jobs(["fig3-pp-n4"], "short-100k", tmp_path)
+    assert not {j.run_dir for j in jobs} & {j.run_dir for j in short}
