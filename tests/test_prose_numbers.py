@@ -572,3 +572,31 @@ def test_the_fig3_cost_tables_job_times_are_the_runs_own_training_wall_times(set
     assert len(seconds) == len(labels)
     for label, quoted in zip(labels, seconds):
         assert 1.0 <= quoted / wall(label) <= 1.025, (label, quoted, wall(label))
+
+
+def test_the_rerun_page_quotes_pp_n4_comm_oa_retrained_with_the_stored_runs_own_commit():
+    """book/rerun.md: PP N=4's Comm-OA retrained on this machine with the commit that trained the
+    stored run repeats today's code bit for bit (the AVX2 check and the 100,000-step run's first
+    12,500 steps) and not the stored run: the code is not what makes the stored run differ."""
+    import json
+
+    from is_core.runs import load_metrics
+
+    folder = "PP-N4-v0__comm_oa__12500steps__seeds0-1-2-3-4__short__at-8cd22be"
+    stored = "PP-N4-v0__comm_oa__50000steps__seeds0-1-2-3-4__short"
+    record = json.loads((RETRAIN_CHECKS / folder / "config.json").read_text())
+    ref = json.loads((BOOK / "results" / stored / "config.json").read_text())
+    assert record["git_commit"] == ref["git_commit"] and record["git_commit"].startswith("8cd22be")
+    assert record["versions"] == ref["versions"]
+    assert {k: v for k, v in record["config"].items() if v != ref["config"].get(k)} == {"total_steps": 12_500}
+    mine = load_metrics(RETRAIN_CHECKS / folder)
+    assert sorted(mine["seed"].unique()) == [0, 1, 2, 3, 4] and mine["step"].max() == 12_500
+    old = load_metrics(BOOK / "results" / stored)
+    new = load_metrics(BOOK / "results" / stored.replace("50000steps", "100000steps"))
+    today = load_metrics(RETRAIN_CHECKS / "PP-N4-v0__comm_oa__12500steps__seeds0-1-2-3-4__short__avx2")
+    assert not _same_numbers(mine, old[old["step"] <= 12_500])
+    assert _same_numbers(mine, new[new["step"] <= 12_500]) and _same_numbers(mine, today)
+    text = " ".join((BOOK / "rerun.md").read_text().split())
+    assert (f"`git worktree add ../at-8cd22be 8cd22be`, then in it `PYTHONPATH=. python -m is_core train --preset short "
+            f"--env PP-N4-v0 --scheme comm_oa --seeds 0 1 2 3 4 --total-steps 12500 --out book/retrain_checks/{folder}`") in text
+    assert "The code is not the cause either, and that is measured" in text
