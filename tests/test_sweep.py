@@ -453,3 +453,17 @@ def test_the_paper_300k_profile_trains_the_paper_recipe_to_300000_steps_with_fiv
         assert j.run_dir.name.startswith("PP-N4-v0__") and j.run_dir.name.endswith("__300000steps__seeds0-1-2-3-4")
     short = sweep.jobs(["fig3-pp-n4"], "short-100k", tmp_path)
     assert not {j.run_dir for j in jobs} & {j.run_dir for j in short}
+
+
+def test_the_short_200k_profile_is_the_short_recipe_at_200000_steps_beside_its_100000_step_runs(tmp_path):
+    """Where PP N=2's and N=3's 100,000-step curves still rise: the same recipe and seeds, only the
+    budget doubled, so each job's shorter runs are the ones :func:`shorter_run` can continue."""
+    from is_core.config import recipe_fields
+
+    longer = sweep.jobs(["fig3-pp-n2"], "short-200k", tmp_path)
+    shorter = sweep.jobs(["fig3-pp-n2"], "short-100k", tmp_path)
+    assert [j.config.total_steps for j in longer] == [200_000] * 6
+    for a, b in zip(longer, shorter):
+        assert a.config.replace(total_steps=b.config.total_steps) == b.config
+        assert recipe_fields(a.config) == recipe_fields(b.config) and a.run_dir.parent == b.run_dir.parent
+        assert a.run_dir.name == b.run_dir.name.replace("100000steps", "200000steps")
