@@ -73,7 +73,7 @@ PROFILES: ProfileTable = {
         "fig4": {"experiments": ["fig4-pp-n4", "fig4-tj-n3"], "horizons": [], "no_attention": True, "profile": "short",
                  "results": "book/results", "train_missing": False},
         "fig6": {"experiments": ["fig6-pp-n2", "fig6-pp-n3"], "schemes": [], "profile": "short", "results": "book/results",
-                 "train_missing": False},
+                 "train_missing": False, "longer_profile": "short-100k", "longer_experiments": ["fig6-pp-n2", "fig6-pp-n3"]},
         # the analyses of issue 11 over every stored run of the settings with learned runs
         "imagination": {"envs": ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"]},
         # the message ablation replays every stored run of PP-N2 (CI's default: the short recipe's only)

@@ -263,6 +263,34 @@ def runs_to_evaluate(names: Sequence[str], profile: str, root: str | Path, longe
     return df[df["env"].isin(envs)] if envs and len(df) else df
 
 
+@dataclass(frozen=True)
+class LongerRuns:
+    """What a figure page draws a second time at a longer budget (:func:`longer_runs`)."""
+
+    df: Any  # the stored runs' evaluations (empty when none is stored, or no experiment is named)
+    steps: int  # the longer profile's budget (0 when no experiment is named)
+    envs: list  # the settings of the requested runs, in the experiments' order
+    base: TrainConfig | None  # the profile's base config (evaluation episodes and seed of the references)
+    caption: str  # which runs are stored, which are missing, and the sweep command that trains them
+
+
+def longer_runs(names: Sequence[str], profile: str, root: str | Path, schemes: Sequence[str] = ()) -> LongerRuns:
+    """The stored runs of the experiments ``names`` under the longer ``profile`` (say ``short-100k``),
+    for a page that draws its panels again at that budget where runs are stored; nothing is trained.
+    ``names`` empty: nothing (the page draws no second figure)."""
+    import pandas as pd
+
+    from .experiments import describe_runs, ensure_runs, missing_runs
+
+    if not names:
+        return LongerRuns(pd.DataFrame(), 0, [], None, "")
+    requests, seeds, steps, base = figure_runs(names, profile, schemes=schemes)
+    df = ensure_runs(requests, resolve_results(root), seeds=seeds, steps=steps, base=base, train_missing=False)
+    caption = (f"Profile `{profile}`, {steps:,} steps. " + describe_runs(df) + missing_runs(requests, df)
+               + f" Train them: `{command(names, profile)}`")
+    return LongerRuns(df, steps, list(dict.fromkeys(r.env for r in requests)), base, caption)
+
+
 def select(job_list: Sequence[Job], match: Sequence[str] = ()) -> list[Job]:
     """The jobs whose run folder name contains every text of ``match`` (all jobs when it is empty);
     an empty selection is an error naming the folders there were."""

@@ -467,3 +467,23 @@ def test_the_short_200k_profile_is_the_short_recipe_at_200000_steps_beside_its_1
         assert a.config.replace(total_steps=b.config.total_steps) == b.config
         assert recipe_fields(a.config) == recipe_fields(b.config) and a.run_dir.parent == b.run_dir.parent
         assert a.run_dir.name == b.run_dir.name.replace("100000steps", "200000steps")
+
+
+def test_longer_runs_loads_what_is_stored_at_the_longer_budget_and_names_the_rest(tmp_path):
+    """The second figure of Fig. 3 and Fig. 6: the runs of the longer profile that are stored (here a
+    1,000-step `ci` run beside a missing one), never training; the caption names the missing run and
+    the command that trains it; no experiment named, nothing."""
+    from is_core.experiments import ensure_runs
+    from is_core.sweep import longer_runs
+
+    requests, seeds, steps, base = sweep.figure_runs(["fig6-pp-n2"], "ci")
+    ensure_runs([r for r in requests if r.scheme == "maddpg"], tmp_path, seeds=seeds, steps=steps, base=base)
+    got = longer_runs(["fig6-pp-n2"], "ci", tmp_path)
+    assert got.steps == steps == 1_000 and got.envs == ["PP-N2-v0"] and got.base.eval_episodes == base.eval_episodes
+    assert set(got.df["label"]) == {"MADDPG"} and got.df.groupby("run")["step"].max().min() == 1_000
+    assert "Not stored yet, so not shown: MADDPG-p on PP-N2-v0, IS on PP-N2-v0" in got.caption
+    assert got.caption.endswith("Train them: `python -m is_core sweep fig6-pp-n2 --profile ci`")
+    folders = [p.name for p in tmp_path.iterdir() if p.is_dir()]
+    assert folders and all("__maddpg__" in f for f in folders)  # nothing else was trained
+    none = longer_runs([], "ci", tmp_path)
+    assert none.df.empty and none.steps == 0 and none.caption == "" and none.envs == []
