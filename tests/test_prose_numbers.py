@@ -22,7 +22,7 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: the schemes of the PP N=4 panel (the prose quotes each), and those stored there at 100,000 steps
 #: (the prose quotes them at 100,000 and at 50,000 steps)
 PP_N4 = SIX
-PP_N4_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
+PP_N4_100K = SIX
 #: the schemes stored at 100,000 steps on PP N=2 (quoted at 100,000 and at 50,000 steps)
 PP_N2_100K = SIX
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
@@ -67,7 +67,7 @@ QUOTED: dict[str, list[tuple]] = {
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
         + [("final", "PP-N4-v0", "IS (H=7)"), ("diff", "PP-N4-v0", "IS (H=7)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS (H=7)")]
         + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K] + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
-        + [("diff@", "PP-N4-v0", "TarMAC", "MADDPG", 50_000)]
+        + [("diff@", "PP-N4-v0", "TarMAC", "MADDPG", 50_000), ("diff@", "PP-N4-v0", "ATOC", "MADDPG", 50_000)]
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0") for lab in SIX]
@@ -192,18 +192,23 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     text = (BOOK / "reproduction.md").read_text()
     assert f"random actions {random:.1f}" in text
     fig3 = above[above.index.get_level_values("label").isin(SIX)]
-    assert set(d[d["label"].isin(SIX)].groupby("label")["step"].max().items()) == (
-        {(lab, 100_000) for lab in PP_N4_100K} | {("ATOC", 50_000)})
+    assert set(d[d["label"].isin(SIX)].groupby("label")["step"].max().items()) == {(lab, 100_000) for lab in PP_N4_100K}
     early = fig3[fig3.index.get_level_values("step") <= 50_000]  # up to 50,000 steps: the panel's common budget
-    assert sorted(early.index) == sorted([("ATOC", 22_500), ("ATOC", 42_500), ("IS", 17_500), ("TarMAC", 17_500), ("TarMAC", 30_000)])
+    assert sorted(early.index) == sorted([("ATOC", 15_000), ("ATOC", 17_500), ("IS", 17_500), ("TarMAC", 17_500), ("TarMAC", 30_000)])
     assert f"IS's at 17,500 steps ({above[('IS', 17_500)]:.2f})" in text
     assert f"TarMAC's at 17,500 and 30,000 steps ({above[('TarMAC', 17_500)]:.2f} and {above[('TarMAC', 30_000)]:.2f})" in text
-    assert f"ATOC's at 22,500 and 42,500 steps ({above[('ATOC', 22_500)]:.2f} and {above[('ATOC', 42_500)]:.2f})" in text
+    words = {6: "six", 9: "nine", 16: "16", 18: "18", 20: "20"}
+    assert f"ATOC's at 15,000 and 17,500 steps ({above[('ATOC', 15_000)]:.2f} and {above[('ATOC', 17_500)]:.2f})" in text
+    atoc = means.loc["ATOC"].loc[52_500:]  # ATOC after 50,000 steps: above random from 62,500 steps on
+    assert (atoc.loc[62_500:] > random).all() and not (atoc.loc[60_000] > random)
+    assert (f"passed 6.2 at {words[int((atoc > random).sum())]} of the {words[len(atoc)]} evaluations after 50,000 steps, "
+            f"every one from 62,500 steps on ({atoc.loc[62_500]:.2f} there, {atoc.loc[100_000]:.2f} at 100,000)") in text
+    finals = report.final_per_seed(d, "PP-N4-v0", "ATOC")
+    assert "its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in finals[:-1]) + f" and {finals[-1]:.1f}" in text
     late = {lab: sorted(s for (l, s) in fig3.index if l == lab and s > 50_000) for lab in PP_N4_100K}
     assert late["MADDPG"] == [85_000, 97_500] and late["DIAL"] == [90_000, 95_000] and late["Comm-OA"] == [87_500, 97_500]
     assert late["IS"] == [65_000, 80_000, 82_500, 87_500, 95_000, 97_500, 100_000]
     after = means.loc["IS"].loc[80_000:]
-    words = {6: "six", 9: "nine", 16: "16", 20: "20"}
     assert f"passed 6.2 at 65,000 steps ({above[('IS', 65_000)]:.2f}) and at {words[int((after > random).sum())]} of the {words[len(after)]} evaluations from 80,000 steps on" in text
     assert f"({above[('IS', 95_000)]:.2f}, {above[('IS', 97_500)]:.2f} and {above[('IS', 100_000)]:.2f} at 95,000, 97,500 and 100,000 steps)" in text
     assert f"only at 85,000 and 97,500 steps ({above[('MADDPG', 85_000)]:.2f} and {above[('MADDPG', 97_500)]:.2f})" in text
@@ -229,7 +234,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     # the critics' mean Q at 12,500 and at 50,000 steps, lowest and highest over the six schemes
     q = d[d["label"].isin(SIX)].groupby(["step", "label"])["q_mean"].mean()
     assert f"from {q[12_500].min():.2f}-{q[12_500].max():.2f} at 12,500 steps to {q[50_000].min():.2f}-{q[50_000].max():.2f} at 50,000" in text
-    assert f"on to {q[100_000].min():.2f}-{q[100_000].max():.2f} at 100,000 for the five continued" in text
+    assert f"on to {q[100_000].min():.2f}-{q[100_000].max():.2f} at 100,000 for the six" in text
     # beside it, the authors' own code on PP N=2 at 80,000 steps (../shared/anchors, copied into the package's data)
     from is_core import parity
 
@@ -301,7 +306,8 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("PP-N3-v0", "MADDPG", True), ("PP-N3-v0", "ATOC", True), ("PP-N3-v0", "IS", True),
                                               ("PP-N3-v0", "DIAL", True), ("PP-N3-v0", "TarMAC", True), ("PP-N3-v0", "Comm-OA", True),
                                               ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
-                                              ("PP-N4-v0", "Comm-OA", False), ("PP-N2-v0", "MADDPG-p", True)])
+                                              ("PP-N4-v0", "Comm-OA", False), ("PP-N4-v0", "ATOC", False),
+                                              ("PP-N2-v0", "MADDPG-p", True)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
@@ -314,9 +320,9 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     if env == "PP-N3-v0":
         assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     if label == "MADDPG-p":
-        assert "So did Fig. 6's MADDPG-p on PP $N=2$." in text and "so that twenty-two 100,000-step runs were trained" in text
+        assert "So did Fig. 6's MADDPG-p on PP $N=2$." in text and "so that twenty-three 100,000-step runs were trained" in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
-            "the three on PP $N=4$ (DIAL, TarMAC and Comm-OA) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
+            "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
 
 
@@ -376,7 +382,8 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
     assert pp4.index[pp4["trend"] == "rising"].tolist() == ["IS"] and pp4.loc["IS", "steps"] == 100_000
-    assert f"only IS is rising at 100,000 steps, {pp4.loc['IS', 'gain']}" in bullet
+    assert f"only IS is rising at 100,000 steps by this rule, {pp4.loc['IS', 'gain']}" in bullet
+    assert pp4.loc["ATOC", "steps"] == 100_000 and f"ATOC gained {pp4.loc['ATOC', 'gain']} over its second half" in bullet
     # the CN N=3 bullet: MADDPG hardly moved after 50,000 steps, the four communication baselines kept rising
     cn = t[t["setting"] == "CN-N3-v0"].set_index("scheme")
     assert cn.loc[list(SIX), "trend"].tolist() == ["flat or undecided"] + ["rising"] * 4 + ["flat or undecided"]
@@ -531,8 +538,17 @@ def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_run
     assert low("PP-N3-v0", 50_000) > 0 and low("PP-N3-v0", 100_000) > 0
     assert low("PP-N2-v0", 50_000) > 0 and low("PP-N2-v0", 100_000) < 0
     text = (BOOK / "reproduction.md").read_text()
-    assert ("on PP $N=3$, where IS minus MADDPG excludes zero at 50,000 and at 100,000 steps; "
-            "on PP $N=2$ it did at 50,000 steps only") in text
+    assert ("on PP $N=3$, where IS minus MADDPG excludes zero at 50,000 and at 100,000 steps "
+            "(on PP $N=2$ it did at 50,000 steps only)") in text
+    # and across settings the probability's interval contains 0.5, which the bullet says
+    from is_core.aggregate import aggregate_view
+    from is_core.train import reference_returns
+
+    _, imp, _ = aggregate_view(short_runs, SIX, {e: reference_returns(e) for e in short_runs["env"].unique()})
+    r = imp[imp["baseline"] == "MADDPG"].iloc[0]
+    assert r.low < 0.5 < r.high
+    assert (f"across settings IS is not told apart from MADDPG by this measure ({r.probability:.2f} "
+            f"[{r.low:.2f}, {r.high:.2f}])") in text and "no interval excludes 0.5" in text
 
 
 #: the schemes' labels in the book -> their run folders' scheme part
