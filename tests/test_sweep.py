@@ -434,7 +434,8 @@ def test_stored_at_longest_draws_each_scheme_from_its_longest_stored_run():
     from is_core.experiments import describe_budgets
 
     n100 = int((end == 100_000).sum())
-    assert describe_budgets(df, grid) == f"12 of 12 curves stored ({12 - n100} at 50,000 steps, {n100} at 100,000 steps)"
+    parts = [f"{n} at {s:,} steps" for s, n in ((50_000, 12 - n100), (100_000, n100)) if n]  # a budget with no curve is not named
+    assert describe_budgets(df, grid) == f"12 of 12 curves stored ({', '.join(parts)})"
     assert describe_budgets(df.iloc[:0], 36) == "0 of 36 curves stored"
     with pytest.raises(ValueError, match="at least one sweep profile"):
         sweep.stored_at_longest(names, [], root)
