@@ -46,8 +46,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff@", "PP-N3-v0", a, "MADDPG", 50_000) for a in ("IS", "DIAL", "TarMAC", "ATOC", "Comm-OA")]
         + [("diff", "PP-N3-v0", "IS", b) for b in ("DIAL", "TarMAC", "ATOC", "Comm-OA")]
         + [("diff", e, "IS", "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
-        + [("final@", "PP-N2-v0", "MADDPG-p", 50_000), ("diff@", "PP-N2-v0", "IS", "MADDPG-p", 50_000),
-           ("diff@", "PP-N2-v0", "MADDPG-p", "MADDPG", 50_000)]
+        + [q for e in ("PP-N2-v0", "PP-N3-v0") for q in (("final@", e, "MADDPG-p", 50_000), ("diff@", e, "IS", "MADDPG-p", 50_000),
+                                                          ("diff@", e, "MADDPG-p", "MADDPG", 50_000))]
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
            ("diff", "TJ-N3-v0", "Comm-OA", "MADDPG")]
         + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC", "TarMAC", "IS", "Comm-OA")]
@@ -96,8 +96,8 @@ QUOTED: dict[str, list[tuple]] = {
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
         + [("final@", "PP-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N3-v0", "IS", "MADDPG", 50_000)]
-        + [("final@", "PP-N2-v0", "MADDPG-p", 50_000), ("diff@", "PP-N2-v0", "IS", "MADDPG-p", 50_000),
-           ("diff@", "PP-N2-v0", "MADDPG-p", "MADDPG", 50_000)]
+        + [q for e in ("PP-N2-v0", "PP-N3-v0") for q in (("final@", e, "MADDPG-p", 50_000), ("diff@", e, "IS", "MADDPG-p", 50_000),
+                                                          ("diff@", e, "MADDPG-p", "MADDPG", 50_000))]
         + [("diff", e, a, b) for e in ("PP-N2-v0", "PP-N3-v0") for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"),
                                                                           ("IS", "MADDPG"))]
     ),
@@ -307,7 +307,7 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("PP-N3-v0", "DIAL", True), ("PP-N3-v0", "TarMAC", True), ("PP-N3-v0", "Comm-OA", True),
                                               ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
                                               ("PP-N4-v0", "Comm-OA", False), ("PP-N4-v0", "ATOC", False),
-                                              ("PP-N2-v0", "MADDPG-p", True)])
+                                              ("PP-N2-v0", "MADDPG-p", True), ("PP-N3-v0", "MADDPG-p", True)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
@@ -320,7 +320,7 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     if env == "PP-N3-v0":
         assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     if label == "MADDPG-p":
-        assert "So did Fig. 6's MADDPG-p on PP $N=2$." in text and "so that twenty-three 100,000-step runs were trained" in text
+        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$." in text and "so that twenty-four 100,000-step runs were trained" in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
             "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
