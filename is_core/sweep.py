@@ -74,7 +74,7 @@ PROFILES: dict[str, Profile] = {
     # the same recipe at twice the budget (issue 14's bar: >= 100,000 steps); each job continues its
     # 50,000-step run where that run's checkpoint is on disk (:func:`shorter_run`)
     "short-100k": Profile("short", 100_000, (0, 1, 2, 3, 4)),
-    # and at four times it, where the 100,000-step curves are still rising (issue 14: "more where
+    # and at four times the study's budget, where the 100,000-step curves are still rising (issue 14: "more where
     # the curves are still rising"); continues each 100,000-step run from its checkpoint likewise
     "short-200k": Profile("short", 200_000, (0, 1, 2, 3, 4)),
     # issue 14's fallback where the short recipe misses its bar: the paper's recipe (matched to the
