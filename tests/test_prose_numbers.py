@@ -627,3 +627,27 @@ def test_the_rerun_page_quotes_pp_n4_comm_oa_retrained_with_the_stored_runs_own_
     assert (f"`git worktree add ../at-8cd22be 8cd22be`, then in it `PYTHONPATH=. python -m is_core train --preset short "
             f"--env PP-N4-v0 --scheme comm_oa --seeds 0 1 2 3 4 --total-steps 12500 --out book/retrain_checks/{folder}`") in text
     assert "The code is not the cause either, and that is measured" in text
+
+
+def test_the_fig6_page_quotes_the_100k_maddpg_p_runs_job_times_and_pp_n4_atocs_seeds():
+    """fig6.md: the 100,000-step MADDPG-p runs' job times (the sweep log's) are 1.000-1.025x their
+    logged training wall time, as in the Fig. 3 cost table; fig3.md: ATOC's seeds on PP N=4 (the
+    steps each first passed a return of 30, and the critics' mean Q at 100,000 steps) as stored."""
+    from is_core.runs import load_metrics
+
+    text = " ".join((BOOK / "experiments" / "fig6.md").read_text().split())
+    m = re.search(r"the 100,000-step ones took ([\d,]+) s \(PP \$N=2\$.*?\) and ([\d,]+) s \(PP \$N=3\$", text)
+    assert m
+    for env, quoted in zip(("PP-N2-v0", "PP-N3-v0"), m.groups()):
+        w = load_metrics(BOOK / "results" / f"{env}__maddpg_p-H5__100000steps__seeds0-1-2-3-4__short")
+        wall = w[w["seed"] == 0].set_index("step")["wall_time_s"][100_000]
+        assert 1.0 <= int(quoted.replace(",", "")) / wall <= 1.025
+    a = load_metrics(BOOK / "results" / "PP-N4-v0__atoc__100000steps__seeds0-1-2-3-4__short")
+    ret = a.pivot(index="step", columns="seed", values="eval_return")
+    first = {s: int(ret.index[ret[s] > 30].min()) for s in (0, 1, 3)}
+    assert all(not (ret[s] > 30).any() for s in (2, 4))
+    q = a[a["step"] == 100_000].set_index("seed")["q_mean"]
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert (f"seeds 0, 1 and 3 first passed a return of 30 at {first[0]:,}, {first[1]:,} and {first[3]:,} steps") in fig3
+    assert (f"the three critics' mean $Q$ rose to {q[[0, 1, 3]].min():.2f}-{q[[0, 1, 3]].max():.2f} at 100,000 steps, "
+            f"the other two to {q[2]:.2f} and {q[4]:.2f}") in fig3
