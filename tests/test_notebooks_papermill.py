@@ -161,3 +161,22 @@ def test_papermill_infers_every_parameter_the_driver_declares(path):
     cell = next(c for c in nb.cells if "parameters" in c.metadata.get("tags", []))
     inferred = {p.name for p in PythonTranslator.inspect(cell)}
     assert inferred == set(book.notebook_parameters(path))
+
+
+def test_profile_comments_list_every_sweep_profile():
+    """A notebook's ``profile`` comment names the sweep profiles it may be given; the list once
+    stopped at ``full`` while ``short-100k``, ``short-200k`` and ``paper-300k`` were added."""
+    import re
+
+    from is_core.sweep import PROFILES
+
+    commented = 0
+    for path in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        nb = json.loads(path.read_text(encoding="utf-8"))
+        cell = next(c for c in nb["cells"] if "parameters" in c.get("metadata", {}).get("tags", []))
+        for line in "".join(cell["source"]).splitlines():
+            m = re.search(r"is_core\.sweep\.PROFILES \(([^)]*)\)", line)
+            if m:
+                commented += 1
+                assert [p.strip() for p in m.group(1).split(",")] == list(PROFILES), f"{path.stem}: {line}"
+    assert commented >= 5
