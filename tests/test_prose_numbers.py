@@ -28,7 +28,7 @@ PP_N2_100K = SIX
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
-TJ_N3_100K = ("MADDPG", "Comm-OA")
+TJ_N3_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA")
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -53,6 +53,7 @@ QUOTED: dict[str, list[tuple]] = {
                                                           ("diff@", e, "MADDPG-p", "MADDPG", 50_000))]
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
            ("diff", "TJ-N3-v0", "Comm-OA", "MADDPG"), ("diff@", "TJ-N3-v0", "Comm-OA", "MADDPG", 50_000)]
+        + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("DIAL", "TarMAC")]
         + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC", "TarMAC", "IS", "Comm-OA")]
         + [("final@", "CN-N3-v0", lab, 50_000) for lab in CN_N3_100K]
         + [("diff@", "CN-N3-v0", a, "MADDPG", 50_000) for a in CN_N3_100K if a != "MADDPG"]
@@ -312,7 +313,8 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("PP-N4-v0", "DIAL", False), ("PP-N4-v0", "TarMAC", False),
                                               ("PP-N4-v0", "Comm-OA", False), ("PP-N4-v0", "ATOC", False),
                                               ("PP-N2-v0", "MADDPG-p", True), ("PP-N3-v0", "MADDPG-p", True),
-                                              ("TJ-N3-v0", "Comm-OA", True), ("TJ-N3-v0", "MADDPG", True)])
+                                              ("TJ-N3-v0", "Comm-OA", True), ("TJ-N3-v0", "MADDPG", True),
+                                              ("TJ-N3-v0", "DIAL", True), ("TJ-N3-v0", "TarMAC", True)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
@@ -325,7 +327,7 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     if env == "PP-N3-v0":
         assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     if label == "MADDPG-p":
-        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and MADDPG and Comm-OA on TJ $N=3$." in text and "so that twenty-six 100,000-step runs were trained" in text
+        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and MADDPG, Comm-OA, DIAL and TarMAC on TJ $N=3$." in text and "so that twenty-eight 100,000-step runs were trained" in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
             "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
