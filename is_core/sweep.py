@@ -437,15 +437,20 @@ def _family_and_agents(env: str) -> tuple[str, int]:
     return (parts[0] + ("-PO" if parts[2] else ""), parts[1]) if parts else (env, 1)
 
 
-def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str) -> float | None:
+def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str, clock: str = "cpu") -> float | None:
     """The rate of ``variant`` on ``env`` under ``recipe`` from a multiplicative model fitted to the
     stored runs' rates (:func:`run_rates`): log rate = constant + variant + task family (PP, PP-PO,
-    CN, TJ) + b log(agents) (+ recipe), least squares over the runs of the same recipe when they
+    CN, TJ) + b log(agents) (+ recipe) (+ clock), least squares over the runs of the same recipe when they
     include the variant and the family, else over all runs with the recipe as a factor; ``None``
     when no pool has both. A variant's cost measured on one setting and a setting's cost measured
     with other schemes combine, and a new agent count is extrapolated along ``b`` (fitted on this
     project's runs: about -1.2, a step with 4 agents costs 1.4x one with 3) when some family of the
-    pool has two agent counts; otherwise the environment itself must be in the pool. How well it
+    pool has two agent counts; otherwise the environment itself must be in the pool. ``clock`` is
+    the clock the estimate is for (:func:`run_rates`' column): ``cpu``, the dry run's CPU hours, by
+    default. Where the pool holds runs timed by both clocks it is a factor, so that the wall-clock
+    rates of older runs, which carry the load they ran under and the machines they ran on, do not
+    drag the estimate for a run timed by its CPU seconds (left out in turn, the clock factor took
+    the share of stored runs estimated within 1.5x from 65% to 79%, 2026-12-21). How well it
     predicts the stored runs, each left out in turn, beside :func:`pick_rate`:
     ``benchmarks/bench_estimate.py`` (:func:`estimate_errors`; the performance page quotes it)."""
     import numpy as np
@@ -462,8 +467,9 @@ def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str) -
             continue
         if not (pool["env"] == env).any() and not (pool.groupby("family")["log_agents"].nunique() > 1).any():
             continue  # a new agent count, and no family shows how the cost grows with it
-        factors = ["variant", "family"] + (["recipe"] if pool["recipe"].nunique() > 1 else [])
-        query = pd.DataFrame([{"variant": variant, "family": qfam, "recipe": recipe, "log_agents": np.log(qn)}])
+        factors = (["variant", "family"] + (["recipe"] if pool["recipe"].nunique() > 1 else [])
+                   + (["clock"] if "clock" in pool.columns and pool["clock"].nunique() > 1 else []))
+        query = pd.DataFrame([{"variant": variant, "family": qfam, "recipe": recipe, "clock": clock, "log_agents": np.log(qn)}])
         both = pd.concat([pool[factors + ["log_agents"]], query[factors + ["log_agents"]]], ignore_index=True)
         x = pd.get_dummies(both, columns=factors, dtype=float)
         x.insert(0, "constant", 1.0)
@@ -476,7 +482,7 @@ def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str) -
 def estimate_errors(rates: "pd.DataFrame", recipe: str | None = None) -> "pd.DataFrame":
     """How well the two rate estimates predict the stored runs: each run of ``recipe`` (all runs:
     ``None``) is left out in turn and estimated from the others, by :func:`loglinear_rate` and by
-    :func:`pick_rate`. One row per run: ``run`` (its ``env`` and ``variant``), the measured
+    :func:`pick_rate` (the log-linear one for the clock the run was timed by). One row per run: ``run`` (its ``env`` and ``variant``), the measured
     ``rate`` and each estimate over it (``loglinear``, ``nearest``; NaN where it has nothing to go
     on)."""
     import math
@@ -489,7 +495,7 @@ def estimate_errors(rates: "pd.DataFrame", recipe: str | None = None) -> "pd.Dat
         if recipe is not None and row["recipe"] != recipe:
             continue
         rest = r.drop(index=i)
-        fit = loglinear_rate(rest, row["variant"], row["env"], row["recipe"])
+        fit = loglinear_rate(rest, row["variant"], row["env"], row["recipe"], row.get("clock", "cpu"))
         near = pick_rate(rest, row["scheme"], row["recipe"], row["env"])
         rows.append({"run": row.get("run", ""), "env": row["env"], "variant": row["variant"], "rate": row["rate"],
                      "loglinear": fit / row["rate"] if fit else math.nan, "nearest": near / row["rate"] if near else math.nan})

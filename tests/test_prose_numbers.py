@@ -653,3 +653,58 @@ def test_the_fig6_page_quotes_the_100k_maddpg_p_runs_job_times_and_pp_n4_atocs_s
     assert (f"seeds 0, 1 and 3 first passed a return of 30 at {first[0]:,}, {first[1]:,} and {first[3]:,} steps") in fig3
     assert (f"the three critics' mean $Q$ rose to {q[[0, 1, 3]].min():.2f}-{q[[0, 1, 3]].max():.2f} at 100,000 steps, "
             f"the other two to {q[2]:.2f} and {q[4]:.2f}") in fig3
+
+
+def test_the_performance_page_quotes_the_clock_factors_leave_one_out_errors():
+    """book/performance.md: the dry run's model with and without the clock as a factor, each stored
+    `short` run left out in turn, over the runs that book/results/bench/estimate.md lists (the pool
+    the page was written from): counts, the fitted wall/CPU ratio, the errors before and after."""
+    import numpy as np
+    import pandas as pd
+
+    from is_core.runs import load_all_metrics
+    from is_core.sweep import _family_and_agents, estimate_errors, run_rates
+
+    listed = re.findall(r"^\| `([^`]+)` \|", (BOOK / "results" / "bench" / "estimate.md").read_text(), flags=re.M)
+    rates = run_rates(load_all_metrics(BOOK / "results", complete_only=True))
+    rates = rates[rates["run"].isin(listed) | (rates["recipe"] != "short")].reset_index(drop=True)  # other recipes: data only
+    assert len(listed) == 77 and rates["run"].isin(listed).sum() == 77
+    clocks = rates[rates["recipe"] == "short"].set_index("run")["clock"]
+
+    def summary(x):
+        e = np.abs(np.log(x.dropna().to_numpy()))
+        return f"{np.exp(np.median(e)):.2f}x", f"{np.mean(e < np.log(1.5)):.0%}", f"{np.exp(e.max()):.2f}x"
+
+    new = estimate_errors(rates, "short").set_index("run")["loglinear"]
+    old = estimate_errors(rates.drop(columns="clock"), "short").set_index("run")["loglinear"]
+    cpu = clocks[clocks == "cpu"].index
+    (om, ow, ox), (nm, nw, nx) = summary(old), summary(new)
+    (cm, cw, cx), (dm, dw, dx) = summary(old[cpu]), summary(new[cpu])
+    fam, n = zip(*map(_family_and_agents, rates["env"]))
+    short = (rates["recipe"] == "short").to_numpy()
+    x = pd.get_dummies(rates.assign(family=list(fam))[["variant", "family", "clock"]][short], dtype=float, drop_first=True)
+    x.insert(0, "log_agents", np.log(np.asarray(n, dtype=float))[short])
+    x.insert(0, "constant", 1.0)
+    w, *_ = np.linalg.lstsq(x.to_numpy(), np.log(rates["rate"].to_numpy()[short]), rcond=None)
+    wall = float(np.exp(w[list(x.columns).index("clock_wall")]))
+    text = " ".join((BOOK / "performance.md").read_text().split())
+    assert (f"By then {len(cpu)} of the {len(clocks)} finished `short` runs were timed by their CPU seconds "
+            f"(the 100,000-step runs retrained on one machine) and {len(clocks) - len(cpu)} by the wall clock") in text
+    assert f"a wall-timed rate comes out at {wall:.2f} of a CPU-timed one" in text
+    assert f"they were estimated a median {cm} off ({cw} within 1.5x, worst {cx}), mostly too slow" in text
+    assert (old[cpu] < 1).mean() > 0.5
+    assert (f"Over all {len(clocks)} runs this took the share within 1.5x from {ow} to {nw} (median error {om} to {nm}, "
+            f"worst {ox} to {nx}), over the {len(cpu)} CPU-timed runs from {cw} to {dw} ({cm} to {dm}, worst {cx} to {dx})") in text
+    assert f"- log-linear: median error {nm}, {nw} within 1.5x, worst {nx} ({len(clocks)} runs)" in (BOOK / "results" / "bench" / "estimate.md").read_text()
+    # what it did to the dry run's prices: the same pool, the jobs still to train
+    from is_core.sweep import jobs, measured_rate
+
+    def hours(experiment, match, table):
+        todo = [j for j in jobs([experiment], "short-100k", BOOK / "results") if match in j.name]
+        return sum(j.config.total_steps * len(j.config.seeds) / measured_rate(j, BOOK / "results", table) / 3600 for j in todo)
+
+    blind = rates.drop(columns="clock")
+    tj4 = (hours("fig3-tj-n4", "TJ-N4", blind), hours("fig3-tj-n4", "TJ-N4", rates))
+    po = (hours("table1", "PP-N3-PO", blind), hours("table1", "PP-N3-PO", rates))
+    assert (f"all six of TJ $N=4$ at 100,000 steps from {tj4[0]:.2f} to {tj4[1]:.2f} CPU hours and PP $N=3$ partially "
+            f"observable's IS from {po[0]:.2f} to {po[1]:.2f}") in text

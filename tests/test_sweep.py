@@ -377,6 +377,32 @@ def test_the_loglinear_rate_combines_a_variants_cost_with_a_settings_and_extrapo
     assert loglinear_rate(rates.iloc[:0], "IS", "PP-N2-v0", "short") is None
 
 
+
+def test_the_loglinear_rate_estimates_for_the_clock_asked_and_scores_a_left_out_run_by_its_own_clock():
+    """Runs timed by the wall clock (older runs, on other machines and under load) and runs timed by
+    their CPU seconds differ by a constant factor here: with the clock as a factor the fit gives
+    each clock's rate exactly; without it (the model before 2026-12-21) the estimate is a blend."""
+    from is_core.sweep import estimate_errors, loglinear_rate
+
+    base = {"IS": 100.0, "MADDPG": 300.0}
+    rate = lambda v, n, c: base[v] * n ** -1.2 * (2.0 if c == "cpu" else 1.0)  # noqa: E731
+    seen = [("IS", 2, "wall"), ("IS", 3, "wall"), ("MADDPG", 2, "wall"), ("MADDPG", 3, "wall"), ("MADDPG", 3, "cpu"),
+            ("MADDPG", 2, "cpu")]
+    rates = pd.DataFrame([{"run": f"{v}{n}{c}", "scheme": v.lower(), "variant": v, "recipe": "short", "env": f"PP-N{n}-v0",
+                           "rate": rate(v, n, c), "clock": c} for v, n, c in seen])
+    # IS was only ever timed by the wall clock; its CPU-clock rate comes from MADDPG's two clocks
+    assert loglinear_rate(rates, "IS", "PP-N3-v0", "short") == pytest.approx(rate("IS", 3, "cpu"))
+    assert loglinear_rate(rates, "IS", "PP-N3-v0", "short", clock="wall") == pytest.approx(rate("IS", 3, "wall"))
+    assert loglinear_rate(rates.drop(columns="clock"), "IS", "PP-N3-v0", "short") != pytest.approx(rate("IS", 3, "cpu"))
+    # one clock in the pool: no factor, the same fit as before
+    walls = rates[rates["clock"] == "wall"]
+    assert loglinear_rate(walls, "IS", "PP-N4-v0", "short") == pytest.approx(rate("IS", 4, "wall"))
+    # left out in turn, every run is estimated for the clock it was timed by: exact here
+    assert estimate_errors(rates, "short")["loglinear"].to_numpy() == pytest.approx(1.0)
+    blind = estimate_errors(rates.drop(columns="clock"), "short").set_index("run")["loglinear"]
+    assert blind["MADDPG2cpu"] < 0.6 and blind["MADDPG2wall"] > 1.8  # without the factor: off by the clocks' ratio
+
+
 def test_the_estimate_rate_prefers_runs_of_the_same_environment():
     from is_core.sweep import pick_rate
 
