@@ -437,6 +437,10 @@ def _family_and_agents(env: str) -> tuple[str, int]:
     return (parts[0] + ("-PO" if parts[2] else ""), parts[1]) if parts else (env, 1)
 
 
+#: the fewest runs of each clock a pool must hold for :func:`loglinear_rate` to fit the clock as a factor
+MIN_RUNS_PER_CLOCK = 5
+
+
 def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str, clock: str = "cpu") -> float | None:
     """The rate of ``variant`` on ``env`` under ``recipe`` from a multiplicative model fitted to the
     stored runs' rates (:func:`run_rates`): log rate = constant + variant + task family (PP, PP-PO,
@@ -447,7 +451,10 @@ def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str, c
     project's runs: about -1.2, a step with 4 agents costs 1.4x one with 3) when some family of the
     pool has two agent counts; otherwise the environment itself must be in the pool. ``clock`` is
     the clock the estimate is for (:func:`run_rates`' column): ``cpu``, the dry run's CPU hours, by
-    default. Where the pool holds runs timed by both clocks it is a factor, so that the wall-clock
+    default. Where the pool holds runs timed by both clocks, at least :data:`MIN_RUNS_PER_CLOCK` of
+    each (one run of a clock would set the factor by its own residual: the `paper` recipe's pool,
+    with one CPU-timed MADDPG run, priced IS on PP N=4 ten times faster than its wall-timed runs),
+    it is a factor, so that the wall-clock
     rates of older runs, which carry the load they ran under and the machines they ran on, do not
     drag the estimate for a run timed by its CPU seconds (left out in turn, the clock factor took
     the share of stored runs estimated within 1.5x from 65% to 79%, 2026-12-21). How well it
@@ -468,7 +475,8 @@ def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str, c
         if not (pool["env"] == env).any() and not (pool.groupby("family")["log_agents"].nunique() > 1).any():
             continue  # a new agent count, and no family shows how the cost grows with it
         factors = (["variant", "family"] + (["recipe"] if pool["recipe"].nunique() > 1 else [])
-                   + (["clock"] if "clock" in pool.columns and pool["clock"].nunique() > 1 else []))
+                   + (["clock"] if "clock" in pool.columns and pool["clock"].nunique() > 1
+                      and pool["clock"].value_counts().min() >= MIN_RUNS_PER_CLOCK else []))
         query = pd.DataFrame([{"variant": variant, "family": qfam, "recipe": recipe, "clock": clock, "log_agents": np.log(qn)}])
         both = pd.concat([pool[factors + ["log_agents"]], query[factors + ["log_agents"]]], ignore_index=True)
         x = pd.get_dummies(both, columns=factors, dtype=float)

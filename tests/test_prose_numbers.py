@@ -706,5 +706,17 @@ def test_the_performance_page_quotes_the_clock_factors_leave_one_out_errors():
     blind = rates.drop(columns="clock")
     tj4 = (hours("fig3-tj-n4", "TJ-N4", blind), hours("fig3-tj-n4", "TJ-N4", rates))
     po = (hours("table1", "PP-N3-PO", blind), hours("table1", "PP-N3-PO", rates))
+    from is_core import sweep
+
+    paper_is = next(j for j in jobs(["fig3-pp-n4"], "paper-300k", BOOK / "results") if "is-H5" in j.name)
+    fitted = measured_rate(paper_is, BOOK / "results", rates)
+    sweep.MIN_RUNS_PER_CLOCK, kept = 1, sweep.MIN_RUNS_PER_CLOCK
+    try:
+        one_run = measured_rate(paper_is, BOOK / "results", rates)
+    finally:
+        sweep.MIN_RUNS_PER_CLOCK = kept
+    assert (f"it priced the `paper` preset's IS on PP $N=4$ at {one_run:.0f} environment steps per second, "
+            f"where the pool's wall-timed runs give {fitted:.0f})") in text
+    assert f"wherever its pool holds at least five runs of each (`is_core.sweep.MIN_RUNS_PER_CLOCK`;" in text and kept == 5
     assert (f"all six of TJ $N=4$ at 100,000 steps from {tj4[0]:.2f} to {tj4[1]:.2f} CPU hours and PP $N=3$ partially "
             f"observable's IS from {po[0]:.2f} to {po[1]:.2f}") in text

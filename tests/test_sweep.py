@@ -378,7 +378,7 @@ def test_the_loglinear_rate_combines_a_variants_cost_with_a_settings_and_extrapo
 
 
 
-def test_the_loglinear_rate_estimates_for_the_clock_asked_and_scores_a_left_out_run_by_its_own_clock():
+def test_the_loglinear_rate_estimates_for_the_clock_asked_and_scores_a_left_out_run_by_its_own_clock(monkeypatch):
     """Runs timed by the wall clock (older runs, on other machines and under load) and runs timed by
     their CPU seconds differ by a constant factor here: with the clock as a factor the fit gives
     each clock's rate exactly; without it (the model before 2026-12-21) the estimate is a blend."""
@@ -390,6 +390,7 @@ def test_the_loglinear_rate_estimates_for_the_clock_asked_and_scores_a_left_out_
             ("MADDPG", 2, "cpu")]
     rates = pd.DataFrame([{"run": f"{v}{n}{c}", "scheme": v.lower(), "variant": v, "recipe": "short", "env": f"PP-N{n}-v0",
                            "rate": rate(v, n, c), "clock": c} for v, n, c in seen])
+    monkeypatch.setattr(sweep, "MIN_RUNS_PER_CLOCK", 1)  # a pool without noise: one run of a clock sets its factor exactly
     # IS was only ever timed by the wall clock; its CPU-clock rate comes from MADDPG's two clocks
     assert loglinear_rate(rates, "IS", "PP-N3-v0", "short") == pytest.approx(rate("IS", 3, "cpu"))
     assert loglinear_rate(rates, "IS", "PP-N3-v0", "short", clock="wall") == pytest.approx(rate("IS", 3, "wall"))
@@ -401,6 +402,13 @@ def test_the_loglinear_rate_estimates_for_the_clock_asked_and_scores_a_left_out_
     assert estimate_errors(rates, "short")["loglinear"].to_numpy() == pytest.approx(1.0)
     blind = estimate_errors(rates.drop(columns="clock"), "short").set_index("run")["loglinear"]
     assert blind["MADDPG2cpu"] < 0.6 and blind["MADDPG2wall"] > 1.8  # without the factor: off by the clocks' ratio
+    # too few runs of a clock to fit it (one CPU-timed run would set the factor by its own residual, exact only
+    # in a pool without noise like this one): below the threshold, no factor
+    few = pd.concat([walls, rates[rates["run"] == "MADDPG2cpu"]])
+    assert loglinear_rate(few, "IS", "PP-N3-v0", "short") == pytest.approx(rate("IS", 3, "cpu"))
+    monkeypatch.undo()
+    assert sweep.MIN_RUNS_PER_CLOCK == 5
+    assert loglinear_rate(few, "IS", "PP-N3-v0", "short") == pytest.approx(loglinear_rate(few.drop(columns="clock"), "IS", "PP-N3-v0", "short"))
 
 
 def test_the_estimate_rate_prefers_runs_of_the_same_environment():
