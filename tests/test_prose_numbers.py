@@ -28,7 +28,7 @@ PP_N2_100K = SIX
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
-TJ_N3_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA")
+TJ_N3_100K = SIX
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -53,7 +53,8 @@ QUOTED: dict[str, list[tuple]] = {
                                                           ("diff@", e, "MADDPG-p", "MADDPG", 50_000))]
         + [("diff", "PP-N2-v0", "MADDPG-p", "MADDPG"), ("diff", "TJ-N3-v0", "IS", "MADDPG"),
            ("diff", "TJ-N3-v0", "Comm-OA", "MADDPG"), ("diff@", "TJ-N3-v0", "Comm-OA", "MADDPG", 50_000)]
-        + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("DIAL", "TarMAC")]
+        + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC")] + [("diff", "TJ-N3-v0", "IS", b) for b in ("DIAL", "TarMAC", "Comm-OA", "ATOC")]
+        + [("diff@", "TJ-N3-v0", "IS", "MADDPG", 50_000)]
         + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "ATOC", "TarMAC", "IS", "Comm-OA")]
         + [("final@", "CN-N3-v0", lab, 50_000) for lab in CN_N3_100K]
         + [("diff@", "CN-N3-v0", a, "MADDPG", 50_000) for a in CN_N3_100K if a != "MADDPG"]
@@ -82,10 +83,13 @@ QUOTED: dict[str, list[tuple]] = {
                             + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K]
                             + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
                             + [("diff", e, "IS", "MADDPG") for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")]
+                            + [("diff", "TJ-N3-v0", a, b) for a, b in (("DIAL", "MADDPG"), ("TarMAC", "MADDPG"), ("ATOC", "MADDPG"), ("IS", "DIAL"), ("IS", "TarMAC"), ("IS", "Comm-OA"), ("IS", "ATOC"))]
+                            + [("diff@", "TJ-N3-v0", "IS", "MADDPG", 50_000)]
                             + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC")]
                             + [("diff@", "CN-N3-v0", a, "MADDPG", 50_000) for a in ("DIAL", "ATOC", "IS")]),
     "experiments/fig4.md": (
-        [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")] + [("final@", "TJ-N3-v0", "MADDPG", 50_000)]
+        [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")] + [("final@", "TJ-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS")]
+        + [("diff@", "TJ-N3-v0", "IS", "MADDPG", 50_000)]
         + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("IS (H=3)", "IS", "IS (H=7)")]
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
@@ -314,7 +318,8 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("PP-N4-v0", "Comm-OA", False), ("PP-N4-v0", "ATOC", False),
                                               ("PP-N2-v0", "MADDPG-p", True), ("PP-N3-v0", "MADDPG-p", True),
                                               ("TJ-N3-v0", "Comm-OA", True), ("TJ-N3-v0", "MADDPG", True),
-                                              ("TJ-N3-v0", "DIAL", True), ("TJ-N3-v0", "TarMAC", True)])
+                                              ("TJ-N3-v0", "DIAL", True), ("TJ-N3-v0", "TarMAC", True),
+                                              ("TJ-N3-v0", "IS", True), ("TJ-N3-v0", "ATOC", True)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
@@ -327,7 +332,7 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     if env == "PP-N3-v0":
         assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     if label == "MADDPG-p":
-        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and MADDPG, Comm-OA, DIAL and TarMAC on TJ $N=3$." in text and "so that twenty-eight 100,000-step runs were trained" in text
+        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty 100,000-step runs were trained" in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
             "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
@@ -553,9 +558,22 @@ def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_run
 
     _, imp, _ = aggregate_view(short_runs, SIX, {e: reference_returns(e) for e in short_runs["env"].unique()})
     r = imp[imp["baseline"] == "MADDPG"].iloc[0]
-    assert r.low < 0.5 < r.high
-    assert (f"across settings IS is not told apart from MADDPG by this measure ({r.probability:.2f} "
-            f"[{r.low:.2f}, {r.high:.2f}])") in text and "no interval excludes 0.5" in text
+    assert 0.5 < r.low, "the bullet says the interval over MADDPG lies above 0.5"
+    assert (f"across settings IS is ahead of MADDPG by this measure ({r.probability:.2f} "
+            f"[{r.low:.2f}, {r.high:.2f}])") in text
+    others = imp[imp["baseline"] != "MADDPG"]
+    assert ((others["low"] < 0.5) & (0.5 < others["high"])).all() and "of the five, only the interval over MADDPG excludes 0.5" in text
+    # TJ N=3's share, which the bullet quotes, and the trend gains it compares
+    from is_core.aggregate import probability_of_improvement, score_matrices
+    from is_core.report import trend_table
+
+    scores, envs = score_matrices(short_runs, SIX, {e: reference_returns(e) for e in short_runs["env"].unique()})
+    k = envs.index("TJ-N3-v0")
+    p3 = probability_of_improvement(scores["IS"][:, [k]], scores["MADDPG"][:, [k]])
+    tj = trend_table(short_runs[short_runs["label"].isin(["MADDPG", "IS"])], envs=["TJ-N3-v0"]).set_index("scheme")
+    assert (tj["steps"] == 100_000).all() and (tj["trend"] == "flat or undecided").all()
+    assert (f"where IS's curves rose more over their second half than MADDPG's ({tj.loc['IS', 'gain'].split()[0]} against "
+            f"{tj.loc['MADDPG', 'gain'].split()[0]}, neither told apart from zero) and a run of IS beats one of MADDPG in {p3:.0%} of the pairs") in text
 
 
 #: the schemes' labels in the book -> their run folders' scheme part
