@@ -444,8 +444,8 @@ MIN_RUNS_PER_CLOCK = 5
 def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str, clock: str = "cpu") -> float | None:
     """The rate of ``variant`` on ``env`` under ``recipe`` from a multiplicative model fitted to the
     stored runs' rates (:func:`run_rates`): log rate = constant + variant + task family (PP, PP-PO,
-    CN, TJ) + b log(agents) (+ recipe) (+ clock), least squares over the runs of the same recipe when they
-    include the variant and the family, else over all runs with the recipe as a factor; ``None``
+    CN, TJ) + b log(agents) (+ recipe) (+ clock), least squares over the runs of the same recipe
+    when they include the variant and the family, else over all runs with the recipe as a factor; ``None``
     when no pool has both. A variant's cost measured on one setting and a setting's cost measured
     with other schemes combine, and a new agent count is extrapolated along ``b`` (fitted on this
     project's runs: about -1.2, a step with 4 agents costs 1.4x one with 3) when some family of the
@@ -454,10 +454,10 @@ def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str, c
     default. Where the pool holds runs timed by both clocks, at least :data:`MIN_RUNS_PER_CLOCK` of
     each (one run of a clock would set the factor by its own residual: the `paper` recipe's pool,
     with one CPU-timed MADDPG run, priced IS on PP N=4 ten times faster than its wall-timed runs),
-    it is a factor, so that the wall-clock
-    rates of older runs, which carry the load they ran under and the machines they ran on, do not
-    drag the estimate for a run timed by its CPU seconds (left out in turn, the clock factor took
-    the share of stored runs estimated within 1.5x from 65% to 79%, 2026-12-21). How well it
+    it is a factor, so that the wall-clock rates of older runs, which carry the load they ran
+    under and the machines they ran on, do not drag the estimate for a run timed by its CPU
+    seconds (left out in turn, the clock factor took the share of stored runs estimated within
+    1.5x from 65% to 79%, 2026-12-21). How well it
     predicts the stored runs, each left out in turn, beside :func:`pick_rate`:
     ``benchmarks/bench_estimate.py`` (:func:`estimate_errors`; the performance page quotes it)."""
     import numpy as np
@@ -490,8 +490,8 @@ def loglinear_rate(rates: "pd.DataFrame", variant: str, env: str, recipe: str, c
 def estimate_errors(rates: "pd.DataFrame", recipe: str | None = None) -> "pd.DataFrame":
     """How well the two rate estimates predict the stored runs: each run of ``recipe`` (all runs:
     ``None``) is left out in turn and estimated from the others, by :func:`loglinear_rate` and by
-    :func:`pick_rate` (the log-linear one for the clock the run was timed by). One row per run: ``run`` (its ``env`` and ``variant``), the measured
-    ``rate`` and each estimate over it (``loglinear``, ``nearest``; NaN where it has nothing to go
+    :func:`pick_rate` (the log-linear one for the clock the run was timed by). One row per run:
+    ``run`` (its ``env`` and ``variant``), the measured ``rate`` and each estimate over it (``loglinear``, ``nearest``; NaN where it has nothing to go
     on)."""
     import math
 

@@ -686,7 +686,8 @@ def test_the_performance_page_quotes_the_clock_factors_leave_one_out_errors():
     listed = re.findall(r"^\| `([^`]+)` \|", (BOOK / "results" / "bench" / "estimate.md").read_text(), flags=re.M)
     rates = run_rates(load_all_metrics(BOOK / "results", complete_only=True))
     rates = rates[rates["run"].isin(listed) | (rates["recipe"] != "short")].reset_index(drop=True)  # other recipes: data only
-    assert len(listed) == 77 and rates["run"].isin(listed).sum() == 77
+    assert len(listed) == 77 and rates["run"].isin(listed).sum() == 77, (
+        "estimate.md was re-run: the performance page's paragraph on the clock factor quotes the 77-run pool; update it")
     clocks = rates[rates["recipe"] == "short"].set_index("run")["clock"]
 
     def summary(x):

@@ -377,7 +377,6 @@ def test_the_loglinear_rate_combines_a_variants_cost_with_a_settings_and_extrapo
     assert loglinear_rate(rates.iloc[:0], "IS", "PP-N2-v0", "short") is None
 
 
-
 def test_the_loglinear_rate_estimates_for_the_clock_asked_and_scores_a_left_out_run_by_its_own_clock(monkeypatch):
     """Runs timed by the wall clock (older runs, on other machines and under load) and runs timed by
     their CPU seconds differ by a constant factor here: with the clock as a factor the fit gives
