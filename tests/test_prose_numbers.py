@@ -29,6 +29,8 @@ PP_N2_100K = SIX
 CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
 TJ_N3_100K = SIX
+#: and on TJ N=4 (quoted at 100,000 steps, the panel at 50,000)
+TJ_N4_100K = ("MADDPG",)
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -36,7 +38,8 @@ TJ_N3_100K = SIX
 #: continued to a longer budget, quoted also at the budget the others reached)
 QUOTED: dict[str, list[tuple]] = {
     "reproduction.md": (
-        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0", "TJ-N4-v0") for lab in SIX]
+        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX]
+        + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
         + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
         + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("final", "PP-N3-PO-v0", "IS"), ("final", "TJ-N3-v0", "IS (H=3)"), ("final", "TJ-N3-v0", "IS (H=7)")]
@@ -75,7 +78,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff@", "PP-N4-v0", "TarMAC", "MADDPG", 50_000), ("diff@", "PP-N4-v0", "ATOC", "MADDPG", 50_000)]
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
     ),
-    "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0", "TJ-N4-v0") for lab in SIX]
+    "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
+                            + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
                             + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
                             + [("final@", "CN-N3-v0", lab, 50_000) for lab in CN_N3_100K]
                             + [("final", "PP-N4-v0", lab) for lab in PP_N4]
@@ -319,7 +323,8 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("PP-N2-v0", "MADDPG-p", True), ("PP-N3-v0", "MADDPG-p", True),
                                               ("TJ-N3-v0", "Comm-OA", True), ("TJ-N3-v0", "MADDPG", True),
                                               ("TJ-N3-v0", "DIAL", True), ("TJ-N3-v0", "TarMAC", True),
-                                              ("TJ-N3-v0", "IS", True), ("TJ-N3-v0", "ATOC", True)])
+                                              ("TJ-N3-v0", "IS", True), ("TJ-N3-v0", "ATOC", True),
+                                              ("TJ-N4-v0", "MADDPG", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
@@ -332,9 +337,9 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     if env == "PP-N3-v0":
         assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     if label == "MADDPG-p":
-        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty 100,000-step runs were trained" in text
+        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty-one 100,000-step runs were trained" in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
-            "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
+            "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) and MADDPG on TJ $N=4$ did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
 
 
@@ -646,7 +651,7 @@ def test_the_rerun_page_quotes_pp_n4_comm_oa_retrained_with_the_stored_runs_own_
     text = " ".join((BOOK / "rerun.md").read_text().split())
     assert (f"`git worktree add ../at-8cd22be 8cd22be`, then in it `PYTHONPATH=. python -m is_core train --preset short "
             f"--env PP-N4-v0 --scheme comm_oa --seeds 0 1 2 3 4 --total-steps 12500 --out book/retrain_checks/{folder}`") in text
-    assert "The code is not the cause either, and that is measured" in text
+    assert "For PP $N=4$ the code is not the cause either, and that is measured" in text
 
 
 def test_the_fig6_page_quotes_the_100k_maddpg_p_runs_job_times_and_pp_n4_atocs_seeds():
@@ -739,3 +744,32 @@ def test_the_performance_page_quotes_the_clock_factors_leave_one_out_errors():
     assert f"wherever its pool holds at least five runs of each (`is_core.sweep.MIN_RUNS_PER_CLOCK`;" in text and kept == 5
     assert (f"all six of TJ $N=4$ at 100,000 steps from {tj4[0]:.2f} to {tj4[1]:.2f} CPU hours and PP $N=3$ partially "
             f"observable's IS from {po[0]:.2f} to {po[1]:.2f}") in text
+
+
+def test_the_pages_quote_tj_n4_maddpgs_stored_run_beside_its_retrain(short_runs):
+    """TJ N=4's MADDPG, retrained from the start to 100,000 steps, does not repeat the stored
+    50,000-step run: the pages quote both runs' 50,000-step finals, Comm-OA minus MADDPG against
+    the stored run (inside the margin) and the rounding difference where the two part."""
+    from is_core.runs import load_metrics
+
+    env, stored = "TJ-N4-v0", "TJ-N4-v0__maddpg__50000steps__seeds0-1-2-3-4__short"
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == env])
+    old = short_runs[short_runs["run"] == stored]
+    assert len(old) and d[d["label"] == "MADDPG"]["run"].unique().tolist() == [stored.replace("50000steps", "100000steps")]
+    new50 = report.final_per_seed(d[d["step"] <= 50_000], env, "MADDPG")
+    old50 = report.final_per_seed(old, env, "MADDPG")
+    comm = report.final_per_seed(d, env, "Comm-OA")
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert f"MADDPG {report.quote(new50)} (the stored 50,000-step run, the same config and seeds, gave {report.quote(old50)})" in text
+    assert f"Against the stored MADDPG run it was {report.quote_difference(comm, old50)}, inside the margin (*reproduced*)" in text
+    assert f"moved its 5-seed mean by {sum(old50) / 5 - sum(new50) / 5:.1f} and this verdict with it" in text
+    a = load_metrics(BOOK / "results" / stored).set_index(["seed", "step"])
+    b = load_metrics(BOOK / "results" / stored.replace("50000steps", "100000steps")).set_index(["seed", "step"])
+    assert (a.loc[(slice(None), 7_500), "eval_return"] == b.loc[(slice(None), 7_500), "eval_return"]).all()
+    rerun = " ".join((BOOK / "rerun.md").read_text().split())
+    assert (f"seed 4's critic loss reads {b.loc[(4, 10_000), 'critic_loss']:.6f} against the stored {a.loc[(4, 10_000), 'critic_loss']:.6f}, "
+            f"and by the next evaluation (12,500 steps) the returns differ (seed 0: {b.loc[(0, 12_500), 'eval_return']:.1f} against "
+            f"{a.loc[(0, 12_500), 'eval_return']:.1f})") in rerun
+    assert f"is {report.quote(new50)} retrained against {report.quote(old50)} stored" in rerun
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert f"do not repeat the stored 50,000-step run ({report.quote(old50)} there)" in fig3
