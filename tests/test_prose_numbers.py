@@ -773,3 +773,9 @@ def test_the_pages_quote_tj_n4_maddpgs_stored_run_beside_its_retrain(short_runs)
     assert f"is {report.quote(new50)} retrained against {report.quote(old50)} stored" in rerun
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     assert f"do not repeat the stored 50,000-step run ({report.quote(old50)} there)" in fig3
+    from is_core.report import trend_table
+
+    tr = trend_table(short_runs[short_runs["label"] == "MADDPG"], envs=[env]).iloc[0]
+    assert tr["steps"] == 100_000 and tr["trend"] == "flat or undecided"
+    assert (f"*At 100,000 steps* MADDPG ends at {report.quote(report.final_per_seed(d, env, 'MADDPG'))}, "
+            f"having gained {tr['gain']} over its second half (level by the rule)") in text
