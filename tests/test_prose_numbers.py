@@ -779,3 +779,27 @@ def test_the_pages_quote_tj_n4_maddpgs_stored_run_beside_its_retrain(short_runs)
     assert tr["steps"] == 100_000 and tr["trend"] == "flat or undecided"
     assert (f"*At 100,000 steps* MADDPG ends at {report.quote(report.final_per_seed(d, env, 'MADDPG'))}, "
             f"having gained {tr['gain']} over its second half (level by the rule)") in text
+
+
+def test_the_tj_n3_bullets_quote_the_second_half_gains_at_100k(short_runs):
+    """reproduction.md, TJ N=3 at 100,000 steps: every scheme's gain over its second half (none
+    rising by the rule), and the trend bullet's DIAL and TarMAC, whose differences from MADDPG went
+    from below zero at 50,000 steps to above it at 100,000."""
+    from is_core.report import trend_table
+
+    env = "TJ-N3-v0"
+    t = trend_table(short_runs[short_runs["label"].isin(SIX)], envs=[env]).set_index("scheme")
+    assert (t["steps"] == 100_000).all() and (t["trend"] == "flat or undecided").all()
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    g = t["gain"]
+    assert (f"no curve is told apart from level over its second half (MADDPG {g['MADDPG']}, DIAL {g['DIAL']}, TarMAC {g['TarMAC']}, "
+            f"Comm-OA {g['Comm-OA']}, ATOC {g['ATOC']}, IS {g['IS']})") in text
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == env])
+    diff = {}
+    for steps in (50_000, 100_000):
+        for lab in ("DIAL", "TarMAC"):
+            a, b, bud = report.final_pair(d[d["step"] <= steps], env, lab, "MADDPG")
+            assert bud == steps
+            diff[lab, steps] = sum(a) / len(a) - sum(b) / len(b)
+    assert (f"(gains {g['DIAL']} and {g['TarMAC']}; their differences from MADDPG went from {diff['DIAL', 50_000]:.1f} and "
+            f"{diff['TarMAC', 50_000]:.1f} at 50,000 steps to {diff['DIAL', 100_000]:+.1f} and {diff['TarMAC', 100_000]:+.1f} at 100,000") in text
