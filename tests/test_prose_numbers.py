@@ -30,7 +30,7 @@ CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
 TJ_N3_100K = SIX
 #: and on TJ N=4 (quoted at 100,000 steps, the panel at 50,000)
-TJ_N4_100K = ("MADDPG",)
+TJ_N4_100K = ("MADDPG", "Comm-OA")
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -324,7 +324,7 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("TJ-N3-v0", "Comm-OA", True), ("TJ-N3-v0", "MADDPG", True),
                                               ("TJ-N3-v0", "DIAL", True), ("TJ-N3-v0", "TarMAC", True),
                                               ("TJ-N3-v0", "IS", True), ("TJ-N3-v0", "ATOC", True),
-                                              ("TJ-N4-v0", "MADDPG", False)])
+                                              ("TJ-N4-v0", "MADDPG", False), ("TJ-N4-v0", "Comm-OA", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
@@ -337,9 +337,9 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     if env == "PP-N3-v0":
         assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     if label == "MADDPG-p":
-        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty-one 100,000-step runs were trained" in text
+        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty-two 100,000-step runs were trained" in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
-            "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) and MADDPG on TJ $N=4$ did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
+            "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) and MADDPG and Comm-OA on TJ $N=4$ did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
 
 
@@ -758,11 +758,16 @@ def test_the_pages_quote_tj_n4_maddpgs_stored_run_beside_its_retrain(short_runs)
     assert len(old) and d[d["label"] == "MADDPG"]["run"].unique().tolist() == [stored.replace("50000steps", "100000steps")]
     new50 = report.final_per_seed(d[d["step"] <= 50_000], env, "MADDPG")
     old50 = report.final_per_seed(old, env, "MADDPG")
-    comm = report.final_per_seed(d, env, "Comm-OA")
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     assert f"MADDPG {report.quote(new50)} (the stored 50,000-step run, the same config and seeds, gave {report.quote(old50)})" in text
-    assert f"Against the stored MADDPG run it was {report.quote_difference(comm, old50)}, inside the margin (*reproduced*)" in text
-    assert f"moved its 5-seed mean by {sum(old50) / 5 - sum(new50) / 5:.1f} and this verdict with it" in text
+    old_comm = report.final_per_seed(short_runs[short_runs["run"] == stored.replace("maddpg", "comm_oa")], env, "Comm-OA")
+    new_comm = report.final_per_seed(d[d["step"] <= 50_000], env, "Comm-OA")
+    assert (f"At 50,000 steps it was {report.quote_difference(old_comm, old50)} between the two stored runs (*reproduced*), and is "
+            f"{report.quote_difference(new_comm, new50)} between the two retrains (*inconclusive*, past the margin)") in text
+    assert f"Comm-OA -6.9 [-11.3, -2.5] (stored: {report.quote(old_comm)})" in text and report.quote(new_comm) == "-6.9 [-11.3, -2.5]"
+    assert f"MADDPG's 5-seed mean at 50,000 steps moved by {sum(old50) / 5 - sum(new50) / 5:.1f} and this verdict with it" in text
+    a100, b100, bud = report.final_pair(d, env, "Comm-OA", "MADDPG")
+    assert bud == 100_000 and f"Comm-OA minus MADDPG, judged at 100,000 steps, is {report.quote_difference(a100, b100)}, inside" in text
     a = load_metrics(BOOK / "results" / stored).set_index(["seed", "step"])
     b = load_metrics(BOOK / "results" / stored.replace("50000steps", "100000steps")).set_index(["seed", "step"])
     assert (a.loc[(slice(None), 7_500), "eval_return"] == b.loc[(slice(None), 7_500), "eval_return"]).all()
@@ -771,8 +776,9 @@ def test_the_pages_quote_tj_n4_maddpgs_stored_run_beside_its_retrain(short_runs)
             f"and by the next evaluation (12,500 steps) the returns differ (seed 0: {b.loc[(0, 12_500), 'eval_return']:.1f} against "
             f"{a.loc[(0, 12_500), 'eval_return']:.1f})") in rerun
     assert f"is {report.quote(new50)} retrained against {report.quote(old50)} stored" in rerun
+    assert "TJ $N=4$'s MADDPG and Comm-OA part from their stored runs the same way; for MADDPG, at the first gradient step" in rerun
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
-    assert f"do not repeat the stored 50,000-step run ({report.quote(old50)} there)" in fig3
+    assert f"do not repeat the stored 50,000-step runs ({report.quote(old50)} there for MADDPG" in fig3
     from is_core.report import trend_table
 
     tr = trend_table(short_runs[short_runs["label"] == "MADDPG"], envs=[env]).iloc[0]
