@@ -682,11 +682,8 @@ def test_the_performance_page_quotes_the_clock_factors_leave_one_out_errors():
     """book/performance.md: the dry run's model with and without the clock as a factor, each stored
     `short` run left out in turn, over the runs that book/results/bench/estimate.md lists (the pool
     the page was written from): counts, the fitted wall/CPU ratio, the errors before and after."""
-    import numpy as np
-    import pandas as pd
-
     from is_core.runs import load_all_metrics
-    from is_core.sweep import _family_and_agents, estimate_errors, run_rates
+    from is_core.sweep import estimate_errors, loglinear_rate, run_rates
 
     listed = re.findall(r"^\| `([^`]+)` \|", (BOOK / "results" / "bench" / "estimate.md").read_text(), flags=re.M)
     rates = run_rates(load_all_metrics(BOOK / "results", complete_only=True))
@@ -695,22 +692,24 @@ def test_the_performance_page_quotes_the_clock_factors_leave_one_out_errors():
         "estimate.md was re-run: the performance page's paragraph on the clock factor quotes the 77-run pool; update it")
     clocks = rates[rates["recipe"] == "short"].set_index("run")["clock"]
 
-    def summary(x):
-        e = np.abs(np.log(x.dropna().to_numpy()))
-        return f"{np.exp(np.median(e)):.2f}x", f"{np.mean(e < np.log(1.5)):.0%}", f"{np.exp(e.max()):.2f}x"
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_estimate", BOOK.parent / "benchmarks" / "bench_estimate.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+
+    def summary(x):  # the benchmark's own summary line, split into its three numbers
+        m = re.fullmatch(r"median error (\S+), (\S+) within 1\.5x, worst (\S+) \(\d+ runs\)", bench.summary(x))
+        return m[1], m[2], m[3]
 
     new = estimate_errors(rates, "short").set_index("run")["loglinear"]
     old = estimate_errors(rates.drop(columns="clock"), "short").set_index("run")["loglinear"]
     cpu = clocks[clocks == "cpu"].index
     (om, ow, ox), (nm, nw, nx) = summary(old), summary(new)
     (cm, cw, cx), (dm, dw, dx) = summary(old[cpu]), summary(new[cpu])
-    fam, n = zip(*map(_family_and_agents, rates["env"]))
-    short = (rates["recipe"] == "short").to_numpy()
-    x = pd.get_dummies(rates.assign(family=list(fam))[["variant", "family", "clock"]][short], dtype=float, drop_first=True)
-    x.insert(0, "log_agents", np.log(np.asarray(n, dtype=float))[short])
-    x.insert(0, "constant", 1.0)
-    w, *_ = np.linalg.lstsq(x.to_numpy(), np.log(rates["rate"].to_numpy()[short]), rcond=None)
-    wall = float(np.exp(w[list(x.columns).index("clock_wall")]))
+    # the fitted wall/CPU ratio: the model is additive in log rate, so any variant and setting gives it
+    pool = rates[rates["recipe"] == "short"]
+    wall = loglinear_rate(pool, "MADDPG", "PP-N2-v0", "short", clock="wall") / loglinear_rate(pool, "MADDPG", "PP-N2-v0", "short")
     text = " ".join((BOOK / "performance.md").read_text().split())
     assert (f"By then {len(cpu)} of the {len(clocks)} finished `short` runs were timed by their CPU seconds "
             f"(the 100,000-step runs retrained on one machine) and {len(clocks) - len(cpu)} by the wall clock") in text
