@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--device", default="cpu", help="torch device every job trains on, e.g. cuda (default cpu; refused up front "
                     "where this machine has no such device)")
     sw.add_argument("--dry-run", action="store_true", help="print the jobs, their state and an estimated CPU time; train nothing")
+    sw.add_argument("--rates-from", action="append", default=None, metavar="DIR",
+                    help="with --dry-run: price the jobs from the finished runs below --results and below DIR too "
+                         "(repeatable; default book/results, the book's stored runs)")
     st = sub.add_parser("store", help="before committing a results root: move the finished runs' checkpoints, and the "
                                       "weights no page of the book reads, to a git-ignored folder",
                         description="Move checkpoint.pt of every finished run below --results, and weights.pt where no page "
@@ -151,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             parser.error(str(e))
         if args.dry_run:
-            print(sweep.format_plan(sweep.plan(job_list, args.results, args.keep)))
+            rates_from = ["book/results"] if args.rates_from is None else args.rates_from
+            print(sweep.format_plan(sweep.plan(job_list, args.results, args.keep, rates_from)))
             return 0
         from .tblog import check_loggers
 

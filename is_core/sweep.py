@@ -544,13 +544,36 @@ def remaining_steps(job: Job, keep: str | Path | None = None) -> int:
     return job.config.total_steps - done
 
 
-def plan(job_list: Sequence[Job], results: str | Path, keep: str | Path | None = None) -> list[dict[str, Any]]:
-    """One row per job for ``--dry-run``: folder, steps, seeds, state (``missing (from N)``: it
-    will continue the finished N-step run, :func:`shorter_run`) and the estimated CPU hours
-    (remaining seed-steps over the estimated rate of :func:`measured_rate`, one core per job)."""
+def rate_pool(results: str | Path, rates_from: Sequence[str | Path] = ()) -> "pd.DataFrame":
+    """:func:`run_rates` of the finished runs below ``results`` and below each root of ``rates_from``
+    (the CLI's ``--rates-from``, by default the book's stored runs), so that a sweep into a results
+    root of its own is priced from runs measured elsewhere; a run folder found in several roots
+    counts once, from the first root that holds it."""
+    import pandas as pd
+
     from .runs import load_all_metrics
 
-    rates = run_rates(load_all_metrics(resolve_results(results), complete_only=True))
+    tables, seen, roots = [], set(), []
+    for root in (results, *rates_from):
+        path = resolve_results(root).resolve()
+        if path in roots or not path.is_dir():
+            continue
+        roots.append(path)
+        r = run_rates(load_all_metrics(path, complete_only=True))
+        r = r[~r["run"].isin(seen)]
+        seen.update(r["run"])
+        tables.append(r)
+    tables = [t for t in tables if len(t)]
+    return pd.concat(tables, ignore_index=True) if tables else run_rates([])
+
+
+def plan(job_list: Sequence[Job], results: str | Path, keep: str | Path | None = None,
+         rates_from: Sequence[str | Path] = ()) -> list[dict[str, Any]]:
+    """One row per job for ``--dry-run``: folder, steps, seeds, state (``missing (from N)``: it
+    will continue the finished N-step run, :func:`shorter_run`) and the estimated CPU hours
+    (remaining seed-steps over the estimated rate of :func:`measured_rate`, one core per job),
+    priced from the finished runs of :func:`rate_pool` (``results`` and ``rates_from``)."""
+    rates = rate_pool(results, rates_from)
     rows = []
     for j in job_list:
         rate = measured_rate(j, results, rates)

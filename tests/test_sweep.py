@@ -521,3 +521,31 @@ def test_longer_runs_loads_what_is_stored_at_the_longer_budget_and_names_the_res
     assert folders and all("__maddpg__" in f for f in folders)  # nothing else was trained
     none = longer_runs([], "ci", tmp_path)
     assert none.df.empty and none.steps == 0 and none.caption == "" and none.envs == []
+
+
+def test_a_dry_run_into_a_results_root_of_its_own_is_priced_from_the_books_stored_runs(tmp_path, capsys):
+    """A sweep into an empty results root has no finished run to measure; ``--rates-from`` (by default
+    book/results) prices it from the stored runs, as a dry run over book/results itself would."""
+    import math
+
+    from is_core.__main__ import main
+
+    mine = sweep.select(sweep.jobs(["fig3-tj-n4"], "short-100k", tmp_path), ["__is-H5__"])
+    stored = sweep.select(sweep.jobs(["fig3-tj-n4"], "short-100k", "book/results"), ["__is-H5__"])
+    assert len(mine) == len(stored) == 1 and sweep.job_state(stored[0]) == "missing"
+    alone = sweep.plan(mine, tmp_path)[0]["cpu_hours"]
+    priced = sweep.plan(mine, tmp_path, rates_from=["book/results"])[0]["cpu_hours"]
+    there = sweep.plan(stored, "book/results")[0]["cpu_hours"]
+    assert math.isnan(alone) and priced == there and 0.1 < priced < 10
+    # a root named twice, or as both --results and --rates-from, counts each run once
+    once = sweep.rate_pool("book/results")
+    assert len(once) > 50 and once["run"].is_unique
+    assert sweep.rate_pool("book/results", ["book/results", tmp_path]).equals(once)
+    # the CLI's default is the book's stored runs; an explicit --rates-from replaces it
+    args = ["sweep", "fig3-tj-n4", "--profile", "short-100k", "--results", str(tmp_path), "--match", "__is-H5__", "--dry-run"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert f"estimated CPU time: {there:.2f} h" in out and "no stored run" not in out
+    assert main(args + ["--rates-from", str(tmp_path / "none")]) == 0
+    assert "(+ 1 job(s) of a scheme with no stored run to measure)" in capsys.readouterr().out
+    assert not any(tmp_path.iterdir())  # a dry run trains nothing
