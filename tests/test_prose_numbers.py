@@ -30,7 +30,7 @@ CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
 TJ_N3_100K = SIX
 #: and on TJ N=4 (quoted at 100,000 steps, the panel at 50,000)
-TJ_N4_100K = ("MADDPG", "Comm-OA")
+TJ_N4_100K = ("MADDPG", "DIAL", "Comm-OA")
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -324,7 +324,8 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("TJ-N3-v0", "Comm-OA", True), ("TJ-N3-v0", "MADDPG", True),
                                               ("TJ-N3-v0", "DIAL", True), ("TJ-N3-v0", "TarMAC", True),
                                               ("TJ-N3-v0", "IS", True), ("TJ-N3-v0", "ATOC", True),
-                                              ("TJ-N4-v0", "MADDPG", False), ("TJ-N4-v0", "Comm-OA", False)])
+                                              ("TJ-N4-v0", "MADDPG", False), ("TJ-N4-v0", "Comm-OA", False),
+                                              ("TJ-N4-v0", "DIAL", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
@@ -337,9 +338,9 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     if env == "PP-N3-v0":
         assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     if label == "MADDPG-p":
-        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty-two 100,000-step runs were trained" in text
+        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty-three 100,000-step runs were trained" in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
-            "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) and MADDPG and Comm-OA on TJ $N=4$ did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
+            "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) and MADDPG, DIAL and Comm-OA on TJ $N=4$ did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
 
 
@@ -775,7 +776,7 @@ def test_the_pages_quote_tj_n4_maddpgs_stored_run_beside_its_retrain(short_runs)
             f"and by the next evaluation (12,500 steps) the returns differ (seed 0: {b.loc[(0, 12_500), 'eval_return']:.1f} against "
             f"{a.loc[(0, 12_500), 'eval_return']:.1f})") in rerun
     assert f"is {report.quote(new50)} retrained against {report.quote(old50)} stored" in rerun
-    assert "TJ $N=4$'s MADDPG and Comm-OA part from their stored runs the same way; for MADDPG, at the first gradient step" in rerun
+    assert "TJ $N=4$'s MADDPG, DIAL and Comm-OA part from their stored runs the same way; for MADDPG, at the first gradient step" in rerun
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     assert f"do not repeat the stored 50,000-step runs ({report.quote(old50)} there for MADDPG" in fig3
     from is_core.report import trend_table
@@ -784,6 +785,33 @@ def test_the_pages_quote_tj_n4_maddpgs_stored_run_beside_its_retrain(short_runs)
     assert tr["steps"] == 100_000 and tr["trend"] == "flat or undecided"
     assert (f"*At 100,000 steps* MADDPG ends at {report.quote(report.final_per_seed(d, env, 'MADDPG'))}, "
             f"having gained {tr['gain']} over its second half (level by the rule)") in text
+
+
+def test_the_tj_n4_bullets_quote_dials_retrain_beside_its_stored_run(short_runs):
+    """TJ N=4's DIAL, retrained from the start to 100,000 steps, does not repeat the stored
+    50,000-step run either: the page quotes both, IS minus DIAL against each (the retrain's interval
+    excludes zero, the stored run's did not), and DIAL minus MADDPG at 100k and between both pairs at 50k."""
+    from is_core.report import trend_table
+
+    env, stored = "TJ-N4-v0", "TJ-N4-v0__dial__50000steps__seeds0-1-2-3-4__short"
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == env])
+    assert d[d["label"] == "DIAL"]["run"].unique().tolist() == [stored.replace("50000steps", "100000steps")]
+    d50 = d[d["step"] <= 50_000]
+    old = report.final_per_seed(short_runs[short_runs["run"] == stored], env, "DIAL")
+    new = report.final_per_seed(d50, env, "DIAL")
+    is50 = report.final_per_seed(d50, env, "IS")
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert f"DIAL {report.quote(new)} (stored: {report.quote(old)})" in text
+    assert (f"IS minus DIAL {report.quote_difference(is50, new)}" in text
+            and f"only the interval against DIAL excludes zero (against the stored DIAL run it was {report.quote_difference(is50, old)})" in text)
+    old_maddpg = report.final_per_seed(short_runs[short_runs["run"] == stored.replace("dial", "maddpg")], env, "MADDPG")
+    a, b, bud = report.final_pair(d, env, "DIAL", "MADDPG")
+    tr = trend_table(short_runs[short_runs["label"] == "DIAL"], envs=[env]).iloc[0]
+    assert bud == 100_000 and tr["steps"] == 100_000 and tr["trend"] == "flat or undecided"
+    assert (f"and DIAL at {report.quote(report.final_per_seed(d, env, 'DIAL'))}, having gained {tr['gain']} (level by the rule too). "
+            f"DIAL minus MADDPG is {report.quote_difference(a, b)} at 100,000 steps (*inconclusive*; "
+            f"{report.quote_difference(new, report.final_per_seed(d50, env, 'MADDPG'))} between the two retrains at 50,000 steps, "
+            f"{report.quote_difference(old, old_maddpg)} between the stored runs)") in text
 
 
 def test_the_tj_n3_bullets_quote_the_second_half_gains_at_100k(short_runs):
