@@ -378,7 +378,9 @@ def measured_rate(job: Job, results: str | Path, rates: "pd.DataFrame | None" = 
     below ``results`` (or their :func:`run_rates`, ``rates``): :func:`loglinear_rate` where the
     stored runs have seen the job's variant and task family, else :func:`pick_rate`; ``None`` if
     no run of the scheme is stored. For a job that continues a shorter run the whole-run rate is
-    somewhat optimistic: the fast random warm-up is in the part already trained."""
+    optimistic: the nearly free random warm-up is in the part already trained, and the stored
+    `short` runs' whole-run rates are 1.11x (100,000 steps) and 1.24x (50,000 steps) their rates
+    after it (:func:`warmup_rates`)."""
     from .config import recipe_name
     from .experiments import variant_label
     from .runs import load_all_metrics
@@ -427,6 +429,30 @@ def run_rates(df) -> "pd.DataFrame":
                      if {"horizon", "attention"} <= set(g.columns) else g["scheme"].iloc[0],
                      "rate": g["step"].max() * g["seed"].nunique() / secs, "clock": clock})
     return pd.DataFrame(rows, columns=cols)
+
+
+def warmup_rates(df, warmup_steps: int = 10_000) -> "pd.DataFrame":
+    """What the random warm-up does to a run's rate, per finished run of ``df`` (metrics of
+    :func:`is_core.runs.load_all_metrics`) that logged the warm-up's last step: ``run``, ``steps``,
+    ``clock`` (as :func:`run_rates` times it), ``whole_over_after`` (the whole-run rate over the rate
+    of the steps after the warm-up; a warm-up that cost nothing would give steps / (steps -
+    warmup_steps)) and ``warmup_speedup`` (the warm-up's rate over the rate after it). The dry run
+    prices every remaining step at the whole-run rate, so a job whose steps all come after the
+    warm-up (one that continues a shorter run) is priced low by about ``whole_over_after``."""
+    import pandas as pd
+
+    clocks = run_rates(df).set_index("run")["clock"]
+    rows = []
+    for name, g in (df.groupby("run") if len(df) else []):
+        g = g[g["seed"] == g["seed"].min()].set_index("step").sort_index()
+        last = int(g.index.max())
+        if name not in clocks.index or warmup_steps not in g.index or last <= warmup_steps:
+            continue
+        t = g["cpu_time_s" if clocks[name] == "cpu" else "wall_time_s"]
+        after = (last - warmup_steps) / (t[last] - t[warmup_steps])
+        rows.append({"run": name, "steps": last, "clock": clocks[name], "whole_over_after": last / t[last] / after,
+                     "warmup_speedup": warmup_steps / t[warmup_steps] / after})
+    return pd.DataFrame(rows, columns=["run", "steps", "clock", "whole_over_after", "warmup_speedup"])
 
 
 def _family_and_agents(env: str) -> tuple[str, int]:

@@ -549,3 +549,34 @@ def test_a_dry_run_into_a_results_root_of_its_own_is_priced_from_the_books_store
     assert main(args + ["--rates-from", str(tmp_path / "none")]) == 0
     assert "(+ 1 job(s) of a scheme with no stored run to measure)" in capsys.readouterr().out
     assert not any(tmp_path.iterdir())  # a dry run trains nothing
+
+
+def test_warmup_rates_on_a_synthetic_run_and_the_stored_ones():
+    """A run whose warm-up cost nothing has a whole-run rate steps / (steps - warm-up) times its rate
+    after the warm-up; the stored `short` runs come close to that bound (the warm-up is nearly free)."""
+    import pandas as pd
+
+    from is_core.runs import load_all_metrics
+
+    steps = [2_500 * k for k in range(1, 21)]  # 50,000 steps, warm-up to 10,000 at 10x the speed after it
+    cpu = [s / 1000 if s <= 10_000 else 10 + (s - 10_000) / 100 for s in steps]
+    df = pd.DataFrame({"run": "r", "seed": 0, "scheme": "maddpg", "env": "PP-N2-v0", "recipe": "short", "step": steps,
+                       "wall_time_s": [c * 1.5 for c in cpu], "cpu_time_s": cpu})
+    w = sweep.warmup_rates(df).iloc[0]
+    assert w["clock"] == "cpu" and w["steps"] == 50_000 and w["warmup_speedup"] == pytest.approx(10.0)
+    assert w["whole_over_after"] == pytest.approx((50_000 / 410) / 100)  # 410 CPU seconds in all, 100 steps/s after
+    assert sweep.warmup_rates(df[df["step"] != 10_000]).empty  # the warm-up's end not logged: nothing to say
+    stored = load_all_metrics("book/results", complete_only=True)
+    r = sweep.warmup_rates(stored[stored["recipe"] == "short"])
+    for steps, bound in ((50_000, 1.25), (100_000, 100 / 90)):
+        x = r.loc[r["steps"] == steps, "whole_over_after"]
+        assert len(x) >= 30 and (x < bound).all() and (x > 0.96 * bound).all()
+    text = " ".join((Path(__file__).parents[1] / "book" / "performance.md").read_text().split())
+    q = r.groupby("steps")["whole_over_after"]
+    sp = r["warmup_speedup"]
+    assert (f"which runs a median {sp.median():.0f}x faster than the steps after it ({sp.min():.0f}x to {sp.max():.0f}x over the "
+            f"{len(r)} finished `short` runs)") in text
+    for steps in (100_000, 50_000):
+        x = r.loc[r["steps"] == steps, "whole_over_after"]
+        assert f"a median {x.median():.3f} ({x.min():.3f} to {x.max():.3f}) over the {len(x)} runs of {steps:,} steps" in text
+    assert f"by about 1/{q.median()[100_000]:.3f}, {1 / q.median()[100_000]:.2f}x" in text and f"and 1/{q.median()[50_000]:.3f}, {1 / q.median()[50_000]:.2f}x" in text
