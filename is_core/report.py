@@ -129,6 +129,49 @@ def quote_difference(a: np.ndarray, b: np.ndarray) -> str:
     return f"{d:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
+#: the logged numbers two runs must share, at every evaluation, to count as the same run of a seed
+RETRAIN_COMPARED = ("eval_return", "critic_loss", "q_mean", "actor_loss")
+
+
+def retrain_pairs(df: pd.DataFrame, last: int = 3) -> pd.DataFrame:
+    """Every stored run that a longer stored run of the same label, setting, recipe and seeds
+    retrained or continued: one row per pair, compared at the shorter run's budget (its last
+    evaluation; the longer run's evaluations up to there). Columns: ``env``, ``label``, ``budget``,
+    ``seeds``, ``same_seeds`` (how many seeds the two runs logged identically up to the budget:
+    every number of :data:`RETRAIN_COMPARED` at every evaluation; a continued run, or a retrain
+    that repeated its run bit for bit, has all of them), ``stored`` and ``retrained`` (the
+    per-seed final performance, :func:`quote`), ``difference`` (retrained minus stored,
+    :func:`quote_difference`) and ``contains_zero``. Where no seed was logged identically the two
+    runs are replicates that differ only by float rounding, and the difference measures how far
+    such a rerun moves a 5-seed mean; its Welch interval should contain zero about 95% of the time."""
+    cols = ["env", "label", "budget", "seeds", "same_seeds", "stored", "retrained", "difference", "contains_zero"]
+    if df.empty or "run" not in df.columns:
+        return pd.DataFrame(columns=cols)
+    group = ["env", "label"] + (["recipe"] if "recipe" in df.columns else [])
+    rows = []
+    for _, g in df.groupby(group, sort=True):
+        runs = g.groupby("run").agg(end=("step", "max"), seeds=("seed", lambda x: tuple(sorted(set(x)))))
+        for short, r in runs.sort_values("end").iterrows():
+            longer = runs[(runs["end"] > r["end"]) & (runs["seeds"] == r["seeds"])]
+            if longer.empty:
+                continue
+            budget = int(r["end"])
+            a = g[g["run"] == short].set_index(["seed", "step"]).sort_index()
+            b = g[(g["run"] == longer.index[0]) & (g["step"] <= budget)].set_index(["seed", "step"]).sort_index()
+            if not a.index.equals(b.index):
+                continue
+            same = sum(all(np.array_equal(a.loc[s, c].fillna(0).to_numpy(), b.loc[s, c].fillna(0).to_numpy())
+                           for c in RETRAIN_COMPARED if c in a.columns) for s in r["seeds"])
+            env, label = g["env"].iloc[0], g["label"].iloc[0]
+            old = final_per_seed(a.reset_index(), env, label, last)
+            new = final_per_seed(b.reset_index(), env, label, last)
+            lo, hi = difference_ci(new, old)[1:]
+            rows.append({"env": env, "label": label, "budget": budget, "seeds": len(r["seeds"]), "same_seeds": same,
+                         "stored": quote(old), "retrained": quote(new), "difference": quote_difference(new, old),
+                         "contains_zero": bool(lo <= 0 <= hi) if not math.isnan(lo) else bool(np.allclose(new, old))})
+    return pd.DataFrame(rows, columns=cols)
+
+
 NOT_MEASURED = "not yet measured"
 INCONCLUSIVE = "inconclusive"
 #: "A performs like B" needs the whole interval of the difference within this share of the setting's

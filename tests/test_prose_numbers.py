@@ -836,3 +836,29 @@ def test_the_tj_n3_bullets_quote_the_second_half_gains_at_100k(short_runs):
             diff[lab, steps] = sum(a) / len(a) - sum(b) / len(b)
     assert (f"(gains {g['DIAL']} and {g['TarMAC']}; their differences from MADDPG went from {diff['DIAL', 50_000]:.1f} and "
             f"{diff['TarMAC', 50_000]:.1f} at 50,000 steps to {diff['DIAL', 100_000]:+.1f} and {diff['TarMAC', 100_000]:+.1f} at 100,000") in text
+
+
+def test_the_reproduction_page_quotes_the_retrains_that_are_replicates(short_runs):
+    """reproduction.md, "Retrains as replicates": the stored runs whose longer retrain logged no seed
+    the same are exactly the seven named (PP N=4's and TJ N=4's), each difference quoted, every
+    interval containing zero, and the share of TJ N=4's span that MADDPG's moved."""
+    from is_core.train import reference_returns
+
+    pairs = report.retrain_pairs(short_runs)
+    rep = pairs[pairs["same_seeds"] == 0]
+    assert sorted(zip(rep["env"], rep["label"])) == sorted(
+        [("PP-N4-v0", lab) for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC")] + [("TJ-N4-v0", lab) for lab in ("MADDPG", "DIAL", "Comm-OA")])
+    assert (rep["budget"] == 50_000).all() and (rep["seeds"] == 5).all() and rep["contains_zero"].all()
+    # every other pair repeated all its seeds but PP N=2's DIAL (seeds 0-2)
+    rest = pairs[pairs["same_seeds"] > 0]
+    assert rest.loc[rest["same_seeds"] < rest["seeds"], ["env", "label", "same_seeds"]].values.tolist() == [["PP-N2-v0", "DIAL", 3]]
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    d = rep.set_index(["env", "label"])["difference"]
+    pp = ", ".join(f"{d[('PP-N4-v0', lab)]} for {lab}" for lab in ("DIAL", "TarMAC", "Comm-OA")) + f" and {d[('PP-N4-v0', 'ATOC')]} for ATOC"
+    tj = ", ".join(f"{d[('TJ-N4-v0', lab)]} for {lab}" for lab in ("MADDPG", "DIAL")) + f" and {d[('TJ-N4-v0', 'Comm-OA')]} for Comm-OA"
+    assert f"at 50,000 steps is, on PP $N=4$, {pp}, and on TJ $N=4$ {tj}. All seven intervals contain zero" in text
+    assert f"(all seven would with probability {0.95 ** 7:.2f})" in text
+    ref = reference_returns("TJ-N4-v0")
+    shift = -float(d[("TJ-N4-v0", "MADDPG")].split()[0])
+    assert f"TJ $N=4$'s MADDPG moved by {shift:.1f}, {shift / (ref['heuristic'] - ref['random']):.0%} of that setting's span" in text
+    assert f"and DIAL's {d[('TJ-N4-v0', 'DIAL')].split()[0]} took IS minus DIAL" in text

@@ -310,3 +310,35 @@ def test_the_gain_over_the_second_half_and_the_trend_of_each_stored_curve():
     assert grid.loc["PP-N2-v0", "MADDPG"] == "+5.0 [5.0, 5.0] rising at 10,000"
     assert grid.loc["PP-N2-v0", "IS"].endswith(" falling at 10,000") and grid.loc["PP-N2-v0", "DIAL"].endswith(" flat or undecided at 10,000")
     assert (grid.loc["CN-N3-v0"] == "not stored").all()
+
+
+def test_retrain_pairs_counts_the_seeds_a_longer_run_repeated_and_compares_at_the_shorter_budget():
+    """A 4,000-step run beside the 8,000-step run that retrained it: seeds 0 and 1 logged the same
+    numbers (a continued run, or a bit-for-bit retrain), seed 2 did not; the pair is compared at
+    4,000 steps on the last three evaluations, retrained minus stored. A run with other seeds, or no
+    longer run, makes no pair."""
+    from is_core.report import quote, quote_difference, retrain_pairs
+
+    def run(name, levels, steps):
+        df = runs({"IS": levels}, steps=steps)
+        return df.assign(run=name, recipe="short", critic_loss=1.0, q_mean=2.0, actor_loss=-1.0)
+
+    short = run("short", [4.0, 8.0, 6.0], (1000, 2000, 3000, 4000))
+    long = run("long", [4.0, 8.0, 6.0], (1000, 2000, 3000, 4000))
+    long.loc[long["seed"] == 2, "eval_return"] += 3.0  # seed 2 parted from the stored run
+    long = pd.concat([long, long[long["step"] == 4000].assign(step=8000, eval_return=50.0)], ignore_index=True)
+    other = run("other_seeds", [1.0, 2.0], (1000, 2000, 3000, 4000)).assign(seed=lambda d: d["seed"] + 7)
+    t = retrain_pairs(pd.concat([short, long, other], ignore_index=True))
+    assert len(t) == 1
+    row = t.iloc[0]
+    assert (row["env"], row["label"], row["budget"], row["seeds"], row["same_seeds"]) == ("PP-N2-v0", "IS", 4000, 3, 2)
+    old = final_per_seed(short, "PP-N2-v0", "IS")
+    new = final_per_seed(long[long["step"] <= 4000], "PP-N2-v0", "IS")
+    assert new[2] == pytest.approx(old[2] + 3.0) and new[:2] == pytest.approx(old[:2])
+    assert (row["stored"], row["retrained"], row["difference"]) == (quote(old), quote(new), quote_difference(new, old))
+    assert row["contains_zero"]  # +1.0 against three seeds spread from 3 to 6
+    # a longer run that moved every seed far makes a difference told apart from zero
+    far = long.assign(eval_return=lambda d: d["eval_return"] + 100.0)
+    row = retrain_pairs(pd.concat([short, far], ignore_index=True)).iloc[0]
+    assert row["same_seeds"] == 0 and not row["contains_zero"]
+    assert retrain_pairs(short).empty and list(retrain_pairs(pd.DataFrame()).columns)[:3] == ["env", "label", "budget"]
