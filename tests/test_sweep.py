@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import os
 import signal
 import subprocess
@@ -571,12 +572,16 @@ def test_warmup_rates_on_a_synthetic_run_and_the_stored_ones():
     for steps, bound in ((50_000, 1.25), (100_000, 100 / 90)):
         x = r.loc[r["steps"] == steps, "whole_over_after"]
         assert len(x) >= 30 and (x < bound).all() and (x > 0.96 * bound).all()
-    text = " ".join((Path(__file__).parents[1] / "book" / "performance.md").read_text().split())
-    q = r.groupby("steps")["whole_over_after"]
-    sp = r["warmup_speedup"]
-    assert (f"which runs a median {sp.median():.0f}x faster than the steps after it ({sp.min():.0f}x to {sp.max():.0f}x over the "
-            f"{len(r)} finished `short` runs)") in text
-    for steps in (100_000, 50_000):
-        x = r.loc[r["steps"] == steps, "whole_over_after"]
-        assert f"a median {x.median():.3f} ({x.min():.3f} to {x.max():.3f}) over the {len(x)} runs of {steps:,} steps" in text
-    assert f"by about 1/{q.median()[100_000]:.3f}, {1 / q.median()[100_000]:.2f}x" in text and f"and 1/{q.median()[50_000]:.3f}, {1 / q.median()[50_000]:.2f}x" in text
+    # book/results/bench/warmup.md (benchmarks/bench_warmup.py) says what these runs give, and the
+    # performance page's rounded figures are its medians
+    book = Path(__file__).parents[1] / "book"
+    table = (book / "results" / "bench" / "warmup.md").read_text()
+    listed = dict(re.findall(r"^\| `([^`]+)` \| \w+ \| ([\d.]+) \|", table, flags=re.M))
+    assert len(listed) >= 80 and set(listed) <= set(r["run"])
+    mine = r[r["run"].isin(listed)]
+    assert all(f"{v:.3f}" == listed[k] for k, v in zip(mine["run"], mine["whole_over_after"]))
+    med = mine.groupby("steps")["whole_over_after"].median()
+    text = " ".join((book / "performance.md").read_text().split())
+    assert f"about {med[100_000]:.2f} for the runs of 100,000 steps and {med[50_000]:.2f} for those of 50,000" in text
+    assert f"at about {1 / med[100_000]:.2f}x of its CPU time" in text and f"and {1 / med[50_000]:.2f}x where" in text
+    assert f"some {round(mine['warmup_speedup'].median(), -1):.0f} times faster" in text
