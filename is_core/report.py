@@ -135,8 +135,9 @@ RETRAIN_COMPARED = ("eval_return", "critic_loss", "q_mean", "actor_loss")
 
 def retrain_pairs(df: pd.DataFrame, last: int = 3) -> pd.DataFrame:
     """Every stored run that a longer stored run of the same label, setting, recipe and seeds
-    retrained or continued: one row per pair, compared at the shorter run's budget (its last
-    evaluation; the longer run's evaluations up to there). Columns: ``env``, ``label``, ``budget``,
+    retrained or continued: one row per pair (one per longer run, where there are several),
+    compared at the shorter run's budget (its last evaluation; the longer run's evaluations up to
+    there). Columns: ``env``, ``label``, ``budget``,
     ``seeds``, ``same_seeds`` (how many seeds the two runs logged identically up to the budget:
     every number of :data:`RETRAIN_COMPARED` at every evaluation; a continued run, or a retrain
     that repeated its run bit for bit, has all of them), ``stored`` and ``retrained`` (the
@@ -152,24 +153,27 @@ def retrain_pairs(df: pd.DataFrame, last: int = 3) -> pd.DataFrame:
     for _, g in df.groupby(group, sort=True):
         runs = g.groupby("run").agg(end=("step", "max"), seeds=("seed", lambda x: tuple(sorted(set(x)))))
         for short, r in runs.sort_values("end").iterrows():
-            longer = runs[(runs["end"] > r["end"]) & (runs["seeds"] == r["seeds"])]
-            if longer.empty:
-                continue
             budget = int(r["end"])
             a = g[g["run"] == short].set_index(["seed", "step"]).sort_index()
-            b = g[(g["run"] == longer.index[0]) & (g["step"] <= budget)].set_index(["seed", "step"]).sort_index()
-            if not a.index.equals(b.index):
-                continue
-            same = sum(all(np.array_equal(a.loc[s, c].fillna(0).to_numpy(), b.loc[s, c].fillna(0).to_numpy())
-                           for c in RETRAIN_COMPARED if c in a.columns) for s in r["seeds"])
-            env, label = g["env"].iloc[0], g["label"].iloc[0]
-            old = final_per_seed(a.reset_index(), env, label, last)
-            new = final_per_seed(b.reset_index(), env, label, last)
-            lo, hi = difference_ci(new, old)[1:]
-            rows.append({"env": env, "label": label, "budget": budget, "seeds": len(r["seeds"]), "same_seeds": same,
-                         "stored": quote(old), "retrained": quote(new), "difference": quote_difference(new, old),
-                         "contains_zero": bool(lo <= 0 <= hi) if not math.isnan(lo) else bool(np.allclose(new, old))})
+            for longer in runs[(runs["end"] > r["end"]) & (runs["seeds"] == r["seeds"])].index:
+                b = g[(g["run"] == longer) & (g["step"] <= budget)].set_index(["seed", "step"]).sort_index()
+                if a.index.equals(b.index):
+                    rows.append(_retrain_pair(a, b, r["seeds"], budget, last))
     return pd.DataFrame(rows, columns=cols)
+
+
+def _retrain_pair(a: pd.DataFrame, b: pd.DataFrame, seeds: Sequence[int], budget: int, last: int) -> dict:
+    """One row of :func:`retrain_pairs`: ``a`` the stored run's rows, ``b`` the longer run's up to
+    ``budget``, both indexed by (seed, step)."""
+    same = sum(all(np.array_equal(a.loc[s, c].fillna(0).to_numpy(), b.loc[s, c].fillna(0).to_numpy())
+                   for c in RETRAIN_COMPARED if c in a.columns) for s in seeds)
+    env, label = a["env"].iloc[0], a["label"].iloc[0]
+    old = final_per_seed(a.reset_index(), env, label, last)
+    new = final_per_seed(b.reset_index(), env, label, last)
+    lo, hi = difference_ci(new, old)[1:]
+    return {"env": env, "label": label, "budget": budget, "seeds": len(seeds), "same_seeds": same,
+            "stored": quote(old), "retrained": quote(new), "difference": quote_difference(new, old),
+            "contains_zero": bool(lo <= 0 <= hi) if not math.isnan(lo) else bool(np.allclose(new, old))}
 
 
 NOT_MEASURED = "not yet measured"

@@ -342,3 +342,8 @@ def test_retrain_pairs_counts_the_seeds_a_longer_run_repeated_and_compares_at_th
     row = retrain_pairs(pd.concat([short, far], ignore_index=True)).iloc[0]
     assert row["same_seeds"] == 0 and not row["contains_zero"]
     assert retrain_pairs(short).empty and list(retrain_pairs(pd.DataFrame()).columns)[:3] == ["env", "label", "budget"]
+    # two longer runs of the same seeds: a pair each, and the two longer ones a pair at their own budget
+    longest = far.assign(run="longest")
+    longest = pd.concat([longest, longest[longest["step"] == 8000].assign(step=16000)], ignore_index=True)
+    both = retrain_pairs(pd.concat([short, long, longest], ignore_index=True))
+    assert sorted(zip(both["budget"], both["same_seeds"])) == [(4000, 0), (4000, 2), (8000, 0)]
