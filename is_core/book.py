@@ -64,7 +64,8 @@ PROFILES: ProfileTable = {
         "fig3": {"experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4", "fig3-cn-n3", "fig3-tj-n3", "fig3-tj-n4"],
                  "schemes": [], "profile": "short", "results": "book/results", "train_missing": False,
                  # the panels stored at 100,000 steps too, drawn a second time at that budget
-                 "longer_profile": "short-100k", "longer_experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4", "fig3-cn-n3", "fig3-tj-n3"]},
+                 "longer_profile": "short-100k", "longer_experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4", "fig3-cn-n3", "fig3-tj-n3",
+                                                                             "fig3-tj-n4"]},
         # Table 1 and Fig. 5 evaluate the weights of each seed's longest stored IS run (the ones store keeps)
         "fig5": {"experiments": ["table1"], "env": "PP-N3-v0", "profile": "short", "results": "book/results",
                  "train_missing": False, "longer_profile": "short-100k"},

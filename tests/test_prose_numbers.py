@@ -31,7 +31,7 @@ CN_N3_100K = SIX
 TJ_N3_100K = SIX
 #: and on TJ N=4 (quoted at 100,000 steps, the panel at 50,000)
 WORDS = {n: w for n, w in enumerate("zero one two three four five six seven eight nine ten eleven twelve".split())}
-TJ_N4_100K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC")
+TJ_N4_100K = SIX
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
 #: ("early", env, a, b) for a minus b over the first half of the evaluations; ("final@", env, label, steps) and
@@ -327,7 +327,7 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("TJ-N3-v0", "IS", True), ("TJ-N3-v0", "ATOC", True),
                                               ("TJ-N4-v0", "MADDPG", False), ("TJ-N4-v0", "Comm-OA", False),
                                               ("TJ-N4-v0", "DIAL", False), ("TJ-N4-v0", "TarMAC", False),
-                                              ("TJ-N4-v0", "ATOC", False)])
+                                              ("TJ-N4-v0", "ATOC", False), ("TJ-N4-v0", "IS", False)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
@@ -340,9 +340,9 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     if env == "PP-N3-v0":
         assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     if label == "MADDPG-p":
-        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty-five 100,000-step runs were trained" in text
+        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty-six 100,000-step runs were trained" in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
-            "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) and MADDPG, DIAL, TarMAC, Comm-OA and ATOC on TJ $N=4$ did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
+            "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) and all six on TJ $N=4$ did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
 
 
@@ -778,7 +778,7 @@ def test_the_pages_quote_tj_n4_maddpgs_stored_run_beside_its_retrain(short_runs)
             f"and by the next evaluation (12,500 steps) the returns differ (seed 0: {b.loc[(0, 12_500), 'eval_return']:.1f} against "
             f"{a.loc[(0, 12_500), 'eval_return']:.1f})") in rerun
     assert f"is {report.quote(new50)} retrained against {report.quote(old50)} stored" in rerun
-    assert "TJ $N=4$'s MADDPG, DIAL, TarMAC, Comm-OA and ATOC part from their stored runs the same way; for MADDPG, at the first gradient step" in rerun
+    assert "All six on TJ $N=4$ part from their stored runs the same way; for MADDPG, at the first gradient step" in rerun
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     assert f"do not repeat the stored 50,000-step runs ({report.quote(old50)} there for MADDPG" in fig3
     from is_core.report import trend_table
@@ -804,8 +804,11 @@ def test_the_tj_n4_bullets_quote_dials_retrain_beside_its_stored_run(short_runs)
     is50 = report.final_per_seed(d50, env, "IS")
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     assert f"DIAL {report.quote(new)} (stored: {report.quote(old)})" in text
-    assert (f"IS minus DIAL {report.quote_difference(is50, new)}" in text
-            and f"only the interval against DIAL excludes zero (against the stored DIAL run it was {report.quote_difference(is50, old)})" in text)
+    is_stored = report.final_per_seed(short_runs[short_runs["run"] == stored.replace("dial", "is-H5")], env, "IS")
+    assert f"Between the retrains IS minus MADDPG is {report.quote_difference(is50, report.final_per_seed(d50, env, 'MADDPG'))}, IS minus DIAL {report.quote_difference(is50, new)}" in text
+    assert (f"between the stored runs they were {report.quote_difference(is_stored, report.final_per_seed(short_runs[short_runs['run'] == stored.replace('dial', 'maddpg')], env, 'MADDPG'))}, "
+            f"{report.quote_difference(is_stored, old)}," in text)
+    assert f"While only DIAL had been retrained, IS minus DIAL read {report.quote_difference(is_stored, new)}, an interval above zero" in text
     old_maddpg = report.final_per_seed(short_runs[short_runs["run"] == stored.replace("dial", "maddpg")], env, "MADDPG")
     a, b, bud = report.final_pair(d, env, "DIAL", "MADDPG")
     tr = trend_table(short_runs[short_runs["label"] == "DIAL"], envs=[env]).iloc[0]
@@ -849,7 +852,7 @@ def test_the_reproduction_page_quotes_the_retrains_that_are_replicates(short_run
     pairs = report.retrain_pairs(short_runs)
     rep = pairs[pairs["same_seeds"] == 0]
     assert sorted(zip(rep["env"], rep["label"])) == sorted(
-        [("PP-N4-v0", lab) for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC")] + [("TJ-N4-v0", lab) for lab in ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC")])
+        [("PP-N4-v0", lab) for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC")] + [("TJ-N4-v0", lab) for lab in SIX])
     assert (rep["budget"] == 50_000).all() and (rep["seeds"] == 5).all() and rep["contains_zero"].all()
     # every other pair repeated all its seeds but PP N=2's DIAL (seeds 0-2)
     rest = pairs[pairs["same_seeds"] > 0]
@@ -857,7 +860,7 @@ def test_the_reproduction_page_quotes_the_retrains_that_are_replicates(short_run
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     d = rep.set_index(["env", "label"])["difference"]
     pp = ", ".join(f"{d[('PP-N4-v0', lab)]} for {lab}" for lab in ("DIAL", "TarMAC", "Comm-OA")) + f" and {d[('PP-N4-v0', 'ATOC')]} for ATOC"
-    tj = ", ".join(f"{d[('TJ-N4-v0', lab)]} for {lab}" for lab in ("MADDPG", "DIAL", "TarMAC", "Comm-OA")) + f" and {d[('TJ-N4-v0', 'ATOC')]} for ATOC"
+    tj = ", ".join(f"{d[('TJ-N4-v0', lab)]} for {lab}" for lab in SIX[:-1]) + f" and {d[('TJ-N4-v0', 'IS')]} for IS"
     n = WORDS[len(rep)]
     assert f"{n.capitalize()} stored 50,000-step runs were retrained" in text
     assert f"at 50,000 steps is, on PP $N=4$, {pp}, and on TJ $N=4$ {tj}. All {n} intervals contain zero" in text
@@ -866,3 +869,17 @@ def test_the_reproduction_page_quotes_the_retrains_that_are_replicates(short_run
     shift = -float(d[("TJ-N4-v0", "MADDPG")].split()[0])
     assert f"TJ $N=4$'s MADDPG moved by {shift:.1f}, {shift / (ref['heuristic'] - ref['random']):.0%} of that setting's span" in text
     assert f"and DIAL's {d[('TJ-N4-v0', 'DIAL')].split()[0]} took IS minus DIAL" in text
+
+
+def test_the_reproduction_page_quotes_what_tj_n4s_100k_runs_cost_in_all():
+    """reproduction.md, "Not yet stored": the six TJ N=4 100,000-step runs' CPU and training wall
+    time in all, as their folders logged them (last step of one seed)."""
+    from is_core.runs import load_metrics
+
+    cpu = wall = 0.0
+    for label in SIX:
+        m = load_metrics(BOOK / "results" / f"TJ-N4-v0__{FOLDER_SCHEME[label]}__100000steps__seeds0-1-2-3-4__short")
+        last = m[(m["step"] == 100_000)].iloc[0]
+        cpu, wall = cpu + last["cpu_time_s"], wall + last["wall_time_s"]
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert f"took {cpu / 3600:.1f} CPU hours in all ({wall / 3600:.1f} hours of training wall time) against the dry run's 4.9" in text
