@@ -531,8 +531,13 @@ def test_a_dry_run_into_a_results_root_of_its_own_is_priced_from_the_books_store
 
     from is_core.__main__ import main
 
-    mine = sweep.select(sweep.jobs(["fig3-tj-n4"], "short-100k", tmp_path), ["__is-H5__"])
-    stored = sweep.select(sweep.jobs(["fig3-tj-n4"], "short-100k", "book/results"), ["__is-H5__"])
+    # a job of the book's profiles that book/results does not hold yet (its scheme variant and setting are stored)
+    names = ["table1", "fig4-tj-n3", "fig4-pp-n4", "fig3-pp-n4"]
+    todo = next(j for j in sweep.jobs(names, "short-100k", "book/results") + sweep.jobs(names, "short-200k", "book/results")
+                if sweep.job_state(j) == "missing")
+    experiment, profile, match = todo.experiment, "short-100k" if "__100000steps__" in todo.name else "short-200k", todo.name
+    mine = sweep.select(sweep.jobs([experiment], profile, tmp_path), [match])
+    stored = sweep.select(sweep.jobs([experiment], profile, "book/results"), [match])
     assert len(mine) == len(stored) == 1 and sweep.job_state(stored[0]) == "missing"
     alone = sweep.plan(mine, tmp_path)[0]["cpu_hours"]
     priced = sweep.plan(mine, tmp_path, rates_from=["book/results"])[0]["cpu_hours"]
@@ -543,7 +548,7 @@ def test_a_dry_run_into_a_results_root_of_its_own_is_priced_from_the_books_store
     assert len(once) > 50 and once["run"].is_unique
     assert sweep.rate_pool("book/results", ["book/results", tmp_path]).equals(once)
     # the CLI's default is the book's stored runs; an explicit --rates-from replaces it
-    args = ["sweep", "fig3-tj-n4", "--profile", "short-100k", "--results", str(tmp_path), "--match", "__is-H5__", "--dry-run"]
+    args = ["sweep", experiment, "--profile", profile, "--results", str(tmp_path), "--match", match, "--dry-run"]
     assert main(args) == 0
     out = capsys.readouterr().out
     assert f"estimated CPU time: {there:.2f} h" in out and "no stored run" not in out
