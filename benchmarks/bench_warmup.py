@@ -38,8 +38,9 @@ def main(argv=None) -> str:
     args = ap.parse_args(argv)
     df = load_all_metrics(args.results, complete_only=True)
     r = warmup_rates(df[df["recipe"] == args.recipe])
+    lengths = " or ".join(f"{w:,}" for w in sorted(set(r["warmup_steps"]))) or "no run's"
     lines = [f"Every finished run of the `{args.recipe}` recipe below `{args.results}` that logged the end of its warm-up "
-             f"(10,000 steps per seed). Written by `python benchmarks/bench_warmup.py`.", "",
+             f"({lengths} steps per seed, each run's own `warmup_steps`). Written by `python benchmarks/bench_warmup.py`.", "",
              "| run | clock | whole-run rate / rate after the warm-up | warm-up rate / rate after it |", "| --- | --- | ---: | ---: |"]
     lines += [f"| `{x.run}` | {x.clock} | {x.whole_over_after:.3f} | {x.warmup_speedup:.1f} |" for x in r.itertuples()]
     return publish("\n".join(lines + [""] + summary(r)) + "\n", args.out)

@@ -180,8 +180,8 @@ def reached_total_steps(metrics, total_steps: int) -> bool:
 
 def load_all_metrics(root: str | Path, complete_only: bool = True):
     """Concatenated metrics of every run below ``root``, with a ``run`` column (folder name)
-    the config fields ``horizon`` and ``attention`` (to tell ablations apart) and the run's
-    ``recipe`` (:func:`is_core.config.recipe_name`).
+    the config fields ``horizon`` and ``attention`` (to tell ablations apart), ``total_steps`` and
+    ``warmup_steps``, and the run's ``recipe`` (:func:`is_core.config.recipe_name`).
 
     ``complete_only``: leave out runs that have not reached their ``total_steps`` (still
     training, or killed), so that no comparison mixes budgets without saying so."""
@@ -199,8 +199,9 @@ def load_all_metrics(root: str | Path, complete_only: bool = True):
         df["horizon"] = cfg.horizon
         df["attention"] = cfg.attention
         df["total_steps"] = cfg.total_steps
+        df["warmup_steps"] = cfg.warmup_steps
         df["recipe"] = recipe_name(cfg)
         frames.append(df)
     if not frames:
-        return pd.DataFrame(columns=METRIC_COLUMNS + ["run", "horizon", "attention", "total_steps", "recipe"])
+        return pd.DataFrame(columns=METRIC_COLUMNS + ["run", "horizon", "attention", "total_steps", "warmup_steps", "recipe"])
     return pd.concat(frames, ignore_index=True)

@@ -431,28 +431,35 @@ def run_rates(df) -> "pd.DataFrame":
     return pd.DataFrame(rows, columns=cols)
 
 
-def warmup_rates(df, warmup_steps: int = 10_000) -> "pd.DataFrame":
+def warmup_rates(df, warmup_steps: int | None = None) -> "pd.DataFrame":
     """What the random warm-up does to a run's rate, per finished run of ``df`` (metrics of
     :func:`is_core.runs.load_all_metrics`) that logged the warm-up's last step: ``run``, ``steps``,
-    ``clock`` (as :func:`run_rates` times it), ``whole_over_after`` (the whole-run rate over the rate
-    of the steps after the warm-up; a warm-up that cost nothing would give steps / (steps -
-    warmup_steps)) and ``warmup_speedup`` (the warm-up's rate over the rate after it). The dry run
-    prices every remaining step at the whole-run rate, so a job whose steps all come after the
-    warm-up (one that continues a shorter run) is priced low by about ``whole_over_after``."""
+    ``warmup_steps``, ``clock`` (as :func:`run_rates` times it), ``whole_over_after`` (the whole-run
+    rate over the rate of the steps after the warm-up; a warm-up that cost nothing would give steps /
+    (steps - warmup_steps)) and ``warmup_speedup`` (the warm-up's rate over the rate after it). The
+    dry run prices every remaining step at the whole-run rate, so a job whose steps all come after
+    the warm-up (one that continues a shorter run) is priced low by about ``whole_over_after``.
+
+    ``warmup_steps``: each run's own ``TrainConfig.warmup_steps`` (the ``warmup_steps`` column that
+    :func:`is_core.runs.load_all_metrics` adds) unless given here for every run."""
     import pandas as pd
 
+    if warmup_steps is None and "warmup_steps" not in getattr(df, "columns", ()):
+        raise ValueError("warmup_rates needs each run's warm-up length: pass metrics from "
+                         "is_core.runs.load_all_metrics (they carry a warmup_steps column) or warmup_steps=<int>")
     clocks = run_rates(df).set_index("run")["clock"]
     rows = []
     for name, g in (df.groupby("run") if len(df) else []):
+        w = int(g["warmup_steps"].iloc[0]) if warmup_steps is None else int(warmup_steps)
         g = g[g["seed"] == g["seed"].min()].set_index("step").sort_index()
         last = int(g.index.max())
-        if name not in clocks.index or warmup_steps not in g.index or last <= warmup_steps:
+        if name not in clocks.index or w <= 0 or w not in g.index or last <= w:
             continue
         t = g["cpu_time_s" if clocks[name] == "cpu" else "wall_time_s"]
-        after = (last - warmup_steps) / (t[last] - t[warmup_steps])
-        rows.append({"run": name, "steps": last, "clock": clocks[name], "whole_over_after": last / t[last] / after,
-                     "warmup_speedup": warmup_steps / t[warmup_steps] / after})
-    return pd.DataFrame(rows, columns=["run", "steps", "clock", "whole_over_after", "warmup_speedup"])
+        after = (last - w) / (t[last] - t[w])
+        rows.append({"run": name, "steps": last, "warmup_steps": w, "clock": clocks[name],
+                     "whole_over_after": last / t[last] / after, "warmup_speedup": w / t[w] / after})
+    return pd.DataFrame(rows, columns=["run", "steps", "warmup_steps", "clock", "whole_over_after", "warmup_speedup"])
 
 
 def _family_and_agents(env: str) -> tuple[str, int]:

@@ -567,11 +567,19 @@ def test_warmup_rates_on_a_synthetic_run_and_the_stored_ones():
     steps = [2_500 * k for k in range(1, 21)]  # 50,000 steps, warm-up to 10,000 at 10x the speed after it
     cpu = [s / 1000 if s <= 10_000 else 10 + (s - 10_000) / 100 for s in steps]
     df = pd.DataFrame({"run": "r", "seed": 0, "scheme": "maddpg", "env": "PP-N2-v0", "recipe": "short", "step": steps,
-                       "wall_time_s": [c * 1.5 for c in cpu], "cpu_time_s": cpu})
+                       "wall_time_s": [c * 1.5 for c in cpu], "cpu_time_s": cpu, "warmup_steps": 10_000})
     w = sweep.warmup_rates(df).iloc[0]
     assert w["clock"] == "cpu" and w["steps"] == 50_000 and w["warmup_speedup"] == pytest.approx(10.0)
     assert w["whole_over_after"] == pytest.approx((50_000 / 410) / 100)  # 410 CPU seconds in all, 100 steps/s after
     assert sweep.warmup_rates(df[df["step"] != 10_000]).empty  # the warm-up's end not logged: nothing to say
+    # the run's own warm-up length is read from its config column, not assumed: a 5,000-step warm-up
+    # logged at 5,000 is measured there, and an explicit length overrides the column
+    short = df.assign(warmup_steps=5_000)
+    assert sweep.warmup_rates(short).iloc[0]["warmup_steps"] == 5_000
+    assert sweep.warmup_rates(short).iloc[0]["warmup_speedup"] == pytest.approx((5_000 / 5) / ((50_000 - 5_000) / 405))
+    assert sweep.warmup_rates(short, warmup_steps=10_000).iloc[0]["warmup_speedup"] == pytest.approx(10.0)
+    with pytest.raises(ValueError, match="warmup_steps"):
+        sweep.warmup_rates(df.drop(columns="warmup_steps"))
     stored = load_all_metrics("book/results", complete_only=True)
     r = sweep.warmup_rates(stored[stored["recipe"] == "short"])
     for steps, bound in ((50_000, 1.25), (100_000, 100 / 90)):
