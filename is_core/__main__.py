@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                          f"whose checkpoint is in its folder or here (default {DEFAULT_KEEP})")
     sw.add_argument("--device", default="cpu", help="torch device every job trains on, e.g. cuda (default cpu; refused up front "
                     "where this machine has no such device)")
+    sw.add_argument("--seeds", type=int, nargs="+", default=None, metavar="SEED",
+                    help="train these seeds in place of each job's own: a seed shard of the run, which `merge` joins with "
+                         "the other shards into the run of all its seeds (is_core.shards)")
     sw.add_argument("--dry-run", action="store_true", help="print the jobs, their state and an estimated CPU time; train nothing")
     sw.add_argument("--rates-from", action="append", default=None, metavar="DIR",
                     help="with --dry-run: price the jobs from the finished runs below --results and below DIR too "
@@ -77,6 +80,12 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--results", default="book/results", help="results root (default book/results)")
     st.add_argument("--keep", default=DEFAULT_KEEP, help=f"where the files go, git-ignored (default {DEFAULT_KEEP})")
     st.add_argument("--dry-run", action="store_true", help="print what would move; move nothing")
+    mg = sub.add_parser("merge", help="make the run folder of all the seeds from finished seed shards of one run",
+                        description="Merge finished run folders of one config that differ in their seeds only (made with "
+                                    "`sweep --seeds`) into the run folder of all their seeds: metrics rows, weights.pt "
+                                    "concatenated along the seed axis, config.json listing the shards (is_core.shards).")
+    mg.add_argument("shards", nargs="+", type=Path, metavar="RUN", help="the shards' run folders")
+    mg.add_argument("--results", default=None, type=Path, help="where the merged run folder goes (default: the first shard's parent)")
     return parser
 
 
@@ -141,6 +150,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{'would move' if args.dry_run else 'moved'} {m['run']}/{m['file']} -> {m['to']}")
         print(f"{len(moved)} files {'to move' if args.dry_run else 'moved'}")
         return 0
+    if args.command == "merge":
+        from .shards import merge_seed_shards
+
+        try:
+            out = merge_seed_shards(args.shards, args.results)
+        except (ValueError, FileExistsError) as e:
+            parser.error(f"merge: {e}")
+        print(f"merged {len(args.shards)} shards into {out}")
+        return 0
     if args.command == "sweep":
         from . import sweep
 
@@ -150,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 0
             if not args.names:
                 parser.error("sweep: name one or more experiments (see --list)")
-            job_list = sweep.select(sweep.jobs(args.names, args.profile, args.results, args.device), args.match)
+            job_list = sweep.select(sweep.jobs(args.names, args.profile, args.results, args.device, args.seeds), args.match)
         except ValueError as e:
             parser.error(str(e))
         if args.dry_run:

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from .config import TrainConfig, preset, recipe_name
-from .runs import load_all_metrics, load_config, load_metrics, reached_total_steps
+from .runs import load_all_metrics, load_config, load_metrics, reached_total_steps, run_seconds
 
 #: the paper's names of the schemes, in the legend order of Fig. 3
 SCHEME_LABELS = {"maddpg": "MADDPG", "dial": "DIAL", "tarmac": "TarMAC", "comm_oa": "Comm-OA", "atoc": "ATOC",
@@ -284,13 +284,14 @@ def run_costs(df: pd.DataFrame) -> pd.DataFrame:
     ``env``, ``label``, ``seeds``, environment ``steps`` per seed, gradient ``updates`` per seed,
     ``wall_hours`` (training and evaluation, all stacked seeds together) and ``env_steps_per_s``
     (over all seeds). ``wall_time_s`` of the last row of a run is the run's wall time (kept in the
-    checkpoint, so a resumed run adds up its processes, less the work lost at a kill)."""
+    checkpoint, so a resumed run adds up its processes, less the work lost at a kill; a run merged
+    from seed shards adds up its shards', :func:`is_core.runs.run_seconds`)."""
     if df.empty:
         return pd.DataFrame(columns=["run", "env", "label", "seeds", "steps", "updates", "wall_hours", "env_steps_per_s"])
     rows = []
     for run, g in df.groupby("run", sort=True):
         last = g[g["step"] == g["step"].max()]
-        seeds, steps, wall = g["seed"].nunique(), int(last["step"].iloc[0]), float(last["wall_time_s"].max())
+        seeds, steps, wall = g["seed"].nunique(), int(last["step"].iloc[0]), run_seconds(g, "wall_time_s")
         rows.append({"run": run, "env": g["env"].iloc[0], "label": g["label"].iloc[0], "seeds": seeds, "steps": steps,
                      "updates": int(last["updates"].iloc[0]), "wall_hours": wall / 3600,
                      "env_steps_per_s": seeds * steps / wall if wall > 0 else float("nan")})

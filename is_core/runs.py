@@ -181,13 +181,15 @@ def reached_total_steps(metrics, total_steps: int) -> bool:
 def load_all_metrics(root: str | Path, complete_only: bool = True):
     """Concatenated metrics of every run below ``root``, with a ``run`` column (folder name)
     the config fields ``horizon`` and ``attention`` (to tell ablations apart), ``total_steps`` and
-    ``warmup_steps``, and the run's ``recipe`` (:func:`is_core.config.recipe_name`).
+    ``warmup_steps``, the run's ``recipe``, and ``shard``, the index of the process that trained
+    the row's seed (0 everywhere but in a run merged from seed shards, :mod:`is_core.shards`) (:func:`is_core.config.recipe_name`).
 
     ``complete_only``: leave out runs that have not reached their ``total_steps`` (still
     training, or killed), so that no comparison mixes budgets without saying so."""
     import pandas as pd
 
     from .config import recipe_name
+    from .shards import shard_seeds
 
     frames = []
     for run in find_runs(root):
@@ -200,8 +202,20 @@ def load_all_metrics(root: str | Path, complete_only: bool = True):
         df["attention"] = cfg.attention
         df["total_steps"] = cfg.total_steps
         df["warmup_steps"] = cfg.warmup_steps
+        df["shard"] = df["seed"].map({seed: k for k, part in enumerate(shard_seeds(run)) for seed in part})
         df["recipe"] = recipe_name(cfg)
         frames.append(df)
     if not frames:
-        return pd.DataFrame(columns=METRIC_COLUMNS + ["run", "horizon", "attention", "total_steps", "warmup_steps", "recipe"])
+        return pd.DataFrame(columns=METRIC_COLUMNS + ["run", "horizon", "attention", "total_steps", "warmup_steps", "shard", "recipe"])
     return pd.concat(frames, ignore_index=True)
+
+
+def run_seconds(g, column: str = "cpu_time_s") -> float:
+    """What one run's metrics ``g`` (rows of one run folder) cost on ``column``'s clock: its value at
+    the last step, the training time of the process that trained the run's stacked seeds, summed
+    over the processes of a run merged from seed shards (the ``shard`` column of
+    :func:`load_all_metrics`; each shard logged its own process's time)."""
+    last = g[g["step"] == g["step"].max()]
+    if "shard" not in last.columns:
+        return float(last[column].max())
+    return float(last.groupby("shard")[column].max().sum())

@@ -174,11 +174,19 @@ def _profile_of(names: Sequence[str], profile: str) -> Profile:
     return PROFILES[profile]
 
 
-def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "book/results", device: str = "cpu") -> list[Job]:
+def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "book/results", device: str = "cpu",
+         seeds: Sequence[int] | None = None) -> list[Job]:
     """The jobs of the named experiments under ``profile``, without duplicates (two experiments
     that need the same run share its job), each to train on ``device`` (not part of a run's recipe
-    or folder name: a run trained on a GPU is stored where its CPU twin would be)."""
+    or folder name: a run trained on a GPU is stored where its CPU twin would be).
+
+    ``seeds``: train these seeds in place of each job's own, a seed shard of it (:mod:`is_core.shards`:
+    ``python -m is_core merge`` makes the run of all the seeds from its finished shards)."""
     prof = _profile_of(names, profile)
+    if seeds is not None:
+        seeds = tuple(int(s) for s in seeds)
+        if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+            raise ValueError(f"--seeds: give distinct non-negative integers (got {list(seeds)})")
     root = resolve_results(results)
     out: dict[str, Job] = {}
     for name in names:
@@ -186,8 +194,8 @@ def jobs(names: Sequence[str], profile: str = "book", results: str | Path = "boo
             own = not prof.force
             base = preset(r.preset if (own and r.preset) else prof.preset)
             steps = r.steps if (own and r.steps) else prof.steps
-            seeds = r.seeds if (own and r.seeds) else prof.seeds
-            cfg = RunRequest(r.env, r.scheme, r.horizon, r.attention).config(base, seeds, steps)
+            members = seeds if seeds is not None else (r.seeds if (own and r.seeds) else prof.seeds)
+            cfg = RunRequest(r.env, r.scheme, r.horizon, r.attention).config(base, members, steps)
             cfg = cfg.replace(progress=False, threads=1, device=device, **dict(r.overrides)).resolve()
             run_dir = root / run_name(cfg)
             out.setdefault(run_dir.name, Job(name, cfg, run_dir))
@@ -409,15 +417,15 @@ def run_rates(df) -> "pd.DataFrame":
     import pandas as pd
 
     from .experiments import variant_label
+    from .runs import run_seconds
 
     cols = ["run", "scheme", "variant", "recipe", "env", "rate", "clock"]
     if "rate" in getattr(df, "columns", ()):  # already rates
         return df
 
     def seconds(g) -> tuple[float, str]:
-        last = g[g["step"] == g["step"].max()]
-        cpu = float(last["cpu_time_s"].max()) if "cpu_time_s" in g.columns else math.nan
-        return (cpu, "cpu") if math.isfinite(cpu) and cpu > 0 else (float(g["wall_time_s"].max()), "wall")
+        cpu = run_seconds(g, "cpu_time_s") if "cpu_time_s" in g.columns else math.nan
+        return (cpu, "cpu") if math.isfinite(cpu) and cpu > 0 else (run_seconds(g, "wall_time_s"), "wall")
 
     rows = []
     for name, g in (df.groupby("run") if len(df) else []):

@@ -1,0 +1,138 @@
+"""Seed shards: one run's seeds trained as several run folders, merged into the run folder of all of them.
+
+A run's seeds are independent members of stacked networks, so a job too long for one process (a
+machine that is lent for a few hours, two cores that would otherwise wait on one job) can train its
+seeds in parts: ``python -m is_core sweep ... --seeds 0 1 2`` and ``--seeds 3 4`` make two run
+folders of the same config, and :func:`merge_seed_shards` (``python -m is_core merge``) makes the
+run folder of seeds 0-4 from them, the folder the sweep and the book look for.
+
+What a merged run is. Each seed's environments, noise and minibatches come from generators of its own,
+whatever else is stacked (``tests/test_collect.py``); the stacked networks' updates agree with separate
+ones to float32 rounding (``tests/test_learner.py``), not bit for bit. So a merged run is a replicate
+of the stacked run of the same seeds, as a rerun on another machine is (book: how to re-run), not a
+copy of it. Its ``config.json`` lists the shards (``shards``: run folder, seeds, commit, machine), and
+the cost of the run is the sum of the shards' (:func:`is_core.runs.run_seconds`).
+
+A merged run has no ``checkpoint.pt``: a longer run continues each shard (its checkpoint, kept by
+``store``) and is merged again.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Sequence
+
+import torch
+
+from .runs import atomic_write_bytes, load_config, load_metrics, reached_total_steps, write_metrics
+
+
+def shard_seeds(run_dir: str | Path) -> list[tuple[int, ...]]:
+    """The seeds of each shard a run folder was merged from (its ``config.json`` ``shards``);
+    one shard of all its seeds for a run trained in one process."""
+    record = json.loads((Path(run_dir) / "config.json").read_text())
+    if record.get("shards"):
+        return [tuple(s["seeds"]) for s in record["shards"]]
+    return [tuple(record["config"]["seeds"])]
+
+
+def _check_same_config(dirs: Sequence[Path], cfgs: Sequence) -> None:
+    ref = {k: v for k, v in cfgs[0].to_dict().items() if k != "seeds"}
+    for d, c in zip(dirs[1:], cfgs[1:]):
+        mine = {k: v for k, v in c.to_dict().items() if k != "seeds"}
+        diff = sorted(k for k in ref if ref[k] != mine.get(k))
+        if diff:
+            raise ValueError(f"{d.name} is not a shard of the same run as {dirs[0].name}: its config differs in "
+                             + ", ".join(f"{k} ({mine.get(k)!r} against {ref[k]!r})" for k in diff)
+                             + "; shards may differ in their seeds only")
+
+
+def merge_seed_shards(shards: Sequence[str | Path], results: str | Path | None = None) -> Path:
+    """Write the run folder of the union of the shards' seeds (named as :func:`is_core.experiments.run_name`
+    names it, below ``results``, default the first shard's parent) and return it.
+
+    The shards must be finished run folders of one config but for their seeds, with no seed in two of
+    them. The merged folder holds the shards' metrics rows (ordered by step, then seed), their
+    ``weights.pt`` concatenated along the seed axis in the merged seed order (where every shard has
+    one; none where none has), and a ``config.json`` whose ``shards`` record says where each part was
+    trained. Refused with a message: fewer than two shards, a config that differs beyond the seeds, a
+    seed in two shards, an unfinished shard, weights in some shards only, an existing output folder."""
+    from .experiments import run_name
+
+    dirs = [Path(s) for s in shards]
+    if len(dirs) < 2:
+        raise ValueError(f"merge needs two or more shards (run folders of the same config with other seeds); got {len(dirs)}")
+    for d in dirs:
+        if not (d / "config.json").exists() or not (d / "metrics.csv").exists():
+            raise ValueError(f"{d} is not a run folder (no config.json or metrics.csv)")
+    cfgs = [load_config(d) for d in dirs]
+    _check_same_config(dirs, cfgs)
+    seen: dict[int, str] = {}
+    for d, c in zip(dirs, cfgs):
+        for s in c.seeds:
+            if s in seen:
+                raise ValueError(f"seed {s} is in two shards ({seen[s]} and {d.name}); each seed must be trained once")
+            seen[s] = d.name
+    metrics = [load_metrics(d) for d in dirs]
+    for d, c, m in zip(dirs, cfgs, metrics):
+        if not reached_total_steps(m, c.total_steps):
+            last = int(m["step"].max()) if len(m) else 0
+            raise ValueError(f"{d.name} has not finished ({last:,} of {c.total_steps:,} steps); merge finished shards only")
+    with_weights = [(d / "weights.pt").exists() for d in dirs]
+    if any(with_weights) and not all(with_weights):
+        raise ValueError("weights.pt is in " + ", ".join(d.name for d, w in zip(dirs, with_weights) if w) + " but not in "
+                         + ", ".join(d.name for d, w in zip(dirs, with_weights) if not w)
+                         + "; bring the missing ones back (store moved them to its keep folder) or remove them all")
+
+    seeds = tuple(sorted(seen))
+    merged = cfgs[0].replace(seeds=seeds)
+    out = Path(results) if results is not None else dirs[0].parent
+    out = out / run_name(merged)
+    if out.exists():
+        raise FileExistsError(f"{out} exists already; remove it to merge again")
+
+    import pandas as pd
+
+    rows = pd.concat(metrics, ignore_index=True)
+    rows["_order"] = rows["seed"].map({s: k for k, s in enumerate(seeds)})
+    rows = rows.sort_values(["step", "_order"], kind="stable").drop(columns="_order")
+    records = [json.loads((d / "config.json").read_text()) for d in dirs]
+    record = dict(records[0])
+    record["config"] = merged.to_dict()
+    record["shards"] = [{"run": d.name, "seeds": list(c.seeds), "git_commit": r.get("git_commit"), "machine": r.get("machine"),
+                         "versions": r.get("versions")} for d, c, r in zip(dirs, cfgs, records)]
+
+    tmp = out.with_name(out.name + ".merging")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    if all(with_weights):
+        states = [torch.load(d / "weights.pt", map_location="cpu", weights_only=True) for d in dirs]
+        atomic_write_bytes(tmp / "weights.pt", lambda f: torch.save(_stack_states(states, cfgs, seeds, dirs), f))
+    write_metrics(tmp, rows.to_dict("records"))
+    atomic_write_bytes(tmp / "config.json", lambda f: f.write(json.dumps(record, indent=2).encode()))
+    tmp.rename(out)
+    return out
+
+
+def _stack_states(states, cfgs, seeds, dirs) -> dict[str, torch.Tensor]:
+    """The shards' state dicts as one, every tensor concatenated along its leading seed axis and
+    put in ``seeds`` order."""
+    keys = list(states[0])
+    for d, s in zip(dirs[1:], states[1:]):
+        if list(s) != keys:
+            raise ValueError(f"{d.name}'s weights.pt holds other tensors than {dirs[0].name}'s")
+    where = [(k, j) for k, c in enumerate(cfgs) for j in range(len(c.seeds))]  # (shard, row) of each seed, shards' order
+    order = sorted(range(len(where)), key=lambda i: cfgs[where[i][0]].seeds[where[i][1]])
+    out = {}
+    for key in keys:
+        parts = []
+        for d, c, s in zip(dirs, cfgs, states):
+            t = s[key]
+            if t.dim() == 0 or t.shape[0] != len(c.seeds):
+                raise ValueError(f"{d.name}'s weights.pt: {key} has shape {tuple(t.shape)}, not a leading axis of its "
+                                 f"{len(c.seeds)} seed(s); it cannot be merged along the seeds")
+            parts.append(t)
+        out[key] = torch.cat(parts)[order].clone()
+    return out

@@ -1,0 +1,120 @@
+"""Seed shards: a run's seeds trained as separate run folders and merged into the run of all of them."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+
+from is_core import sweep
+from is_core.__main__ import main
+from is_core.config import preset
+from is_core.experiments import run_costs, run_name, load_results
+from is_core.runs import load_all_metrics, load_metrics
+from is_core.shards import merge_seed_shards, shard_seeds
+from is_core.train import evaluate, load_learner, train
+
+BASE = dict(env="PP-N2-v0", total_steps=1000, warmup_steps=400, eval_every=500, checkpoint_every=500, batch_size=32,
+            buffer_size=3000, eval_episodes=2)
+
+
+@pytest.fixture(scope="module")
+def shards(tmp_path_factory):
+    """IS trained as two shards of seeds (2, 0) and (1,): the first out of order, so that the merge must reorder."""
+    root = tmp_path_factory.mktemp("shards")
+    a = preset("tiny", scheme="is", seeds=(2, 0), **BASE)
+    b = a.replace(seeds=(1,))
+    train(a, root / run_name(a))
+    train(b, root / run_name(b))
+    return root, root / run_name(a), root / run_name(b)
+
+
+def test_merged_run_is_the_shards_rows_and_weights_in_seed_order(shards, tmp_path):
+    root, a, b = shards
+    out = merge_seed_shards([a, b], tmp_path)
+    assert out.name == run_name(preset("tiny", scheme="is", seeds=(0, 1, 2), **BASE)) and "__seeds0-1-2__" in out.name
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "metrics.csv", "weights.pt"]  # no checkpoint to continue
+    m, ma, mb = load_metrics(out), load_metrics(a), load_metrics(b)
+    assert len(m) == len(ma) + len(mb) and list(m["seed"][:3]) == [0, 1, 2] and m["step"].is_monotonic_increasing
+    for seed, src in ((0, ma), (1, mb), (2, ma)):  # every column, the timing ones included, as its shard logged it
+        pd.testing.assert_frame_equal(m[m["seed"] == seed].reset_index(drop=True), src[src["seed"] == seed].reset_index(drop=True))
+    w, wa, wb = (torch.load(p / "weights.pt", weights_only=True) for p in (out, a, b))
+    assert list(w) == list(wa)
+    for key in w:  # seed 0 is row 1 of shard a, seed 1 row 0 of shard b, seed 2 row 0 of shard a
+        assert w[key].shape[0] == 3
+        assert torch.equal(w[key][0], wa[key][1]) and torch.equal(w[key][1], wb[key][0]) and torch.equal(w[key][2], wa[key][0])
+    record = json.loads((out / "config.json").read_text())
+    assert record["config"]["seeds"] == [0, 1, 2] and shard_seeds(out) == [(2, 0), (1,)]
+    assert [s["run"] for s in record["shards"]] == [a.name, b.name] and record["shards"][0]["machine"]["cores"] >= 1
+    # the merged weights act as the shards' did: evaluating them gives the returns the shards logged
+    learner, cfg = load_learner(out)
+    got = evaluate(learner, cfg.env, cfg.seeds, cfg.eval_episodes, cfg.eval_seed)["return"].tolist()
+    logged = m[m["step"] == 1000].set_index("seed")["eval_return"]
+    assert got == pytest.approx([logged[s] for s in (0, 1, 2)], rel=1e-4, abs=1e-4)
+
+
+def test_a_merged_run_costs_the_sum_of_its_shards(shards, tmp_path):
+    root, a, b = shards
+    merge_seed_shards([a, b], tmp_path)
+    df = load_all_metrics(tmp_path)
+    assert dict(zip(df["seed"], df["shard"])) == {0: 0, 2: 0, 1: 1}
+    assert (load_all_metrics(root)["shard"] == 0).all()  # a run trained in one process is one shard
+    last = [load_metrics(p).query("step == 1000") for p in (a, b)]
+    cpu = sum(float(x["cpu_time_s"].max()) for x in last)
+    wall = sum(float(x["wall_time_s"].max()) for x in last)
+    rate = sweep.run_rates(df).iloc[0]
+    assert rate["clock"] == "cpu" and rate["rate"] == pytest.approx(3 * 1000 / cpu)
+    cost = run_costs(load_results(tmp_path)).iloc[0]
+    assert cost["seeds"] == 3 and cost["wall_hours"] == pytest.approx(wall / 3600)
+
+
+def _copy(src: Path, dst: Path, **config) -> Path:
+    shutil.copytree(src, dst)
+    record = json.loads((dst / "config.json").read_text())
+    record["config"].update(config)
+    (dst / "config.json").write_text(json.dumps(record))
+    return dst
+
+
+def test_merge_refuses_what_is_not_shards_of_one_finished_run(shards, tmp_path):
+    root, a, b = shards
+    with pytest.raises(ValueError, match="two or more shards"):
+        merge_seed_shards([a])
+    with pytest.raises(ValueError, match=r"seed 0 is in two shards"):
+        merge_seed_shards([a, _copy(b, tmp_path / "dup", seeds=[0])], tmp_path)
+    with pytest.raises(ValueError, match=r"differs in actor_lr .*seeds only"):
+        merge_seed_shards([a, _copy(b, tmp_path / "lr", seeds=[3], actor_lr=0.5)], tmp_path)
+    unfinished = _copy(b, tmp_path / "unfinished", seeds=[4])
+    m = load_metrics(unfinished)
+    m[m["step"] < 1000].to_csv(unfinished / "metrics.csv", index=False)
+    with pytest.raises(ValueError, match=r"has not finished \(500 of 1,000 steps\)"):
+        merge_seed_shards([a, unfinished], tmp_path)
+    bare = _copy(b, tmp_path / "bare", seeds=[5])
+    (bare / "weights.pt").unlink()
+    with pytest.raises(ValueError, match="weights.pt is in .* but not in bare"):
+        merge_seed_shards([a, bare], tmp_path)
+    merge_seed_shards([a, b], tmp_path)
+    with pytest.raises(FileExistsError, match="exists already"):
+        merge_seed_shards([a, b], tmp_path)
+
+
+def test_cli_merge_and_sweep_seed_shards(shards, tmp_path, capsys):
+    root, a, b = shards
+    assert main(["merge", str(a), str(b), "--results", str(tmp_path)]) == 0
+    assert "merged 2 shards into" in capsys.readouterr().out and len(list(tmp_path.iterdir())) == 1
+    with pytest.raises(SystemExit):
+        main(["merge", str(a), str(a), "--results", str(tmp_path / "x")])
+    assert "seed 2 is in two shards" in capsys.readouterr().err
+    # `sweep --seeds` makes each job a shard: the job's config with those seeds, in a folder of its own name
+    whole = sweep.jobs(["fig3-pp-n4"], "short-200k", tmp_path)
+    part = sweep.jobs(["fig3-pp-n4"], "short-200k", tmp_path, seeds=(3, 4))
+    assert [j.config.seeds for j in part] == [(3, 4)] * 6 and all(j.name.endswith("seeds3-4__short") for j in part)
+    assert [j.config.replace(seeds=(0,)) for j in part] == [j.config.replace(seeds=(0,)) for j in whole]
+    with pytest.raises(ValueError, match="distinct non-negative"):
+        sweep.jobs(["fig3-pp-n4"], "short-200k", tmp_path, seeds=(1, 1))
+    assert main(["sweep", "fig3-pp-n4", "--profile", "short-200k", "--match", "__maddpg__", "--seeds", "3", "4",
+                 "--results", str(tmp_path), "--dry-run"]) == 0
+    assert "PP-N4-v0__maddpg__200000steps__seeds3-4__short" in capsys.readouterr().out
