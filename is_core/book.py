@@ -72,7 +72,9 @@ PROFILES: ProfileTable = {
         "table1": {"experiments": ["table1"], "profile": "short", "results": "book/results", "train_missing": False,
                    "longer_profile": "short-100k"},
         "fig4": {"experiments": ["fig4-pp-n4", "fig4-tj-n3"], "horizons": [], "no_attention": True, "profile": "short",
-                 "results": "book/results", "train_missing": False},
+                 "results": "book/results", "train_missing": False,
+                 # both panels again at 100,000 steps, with the variants stored there (the caption names the rest)
+                 "longer_profile": "short-100k", "longer_experiments": ["fig4-pp-n4", "fig4-tj-n3"]},
         "fig6": {"experiments": ["fig6-pp-n2", "fig6-pp-n3"], "schemes": [], "profile": "short", "results": "book/results",
                  "train_missing": False, "longer_profile": "short-100k", "longer_experiments": ["fig6-pp-n2", "fig6-pp-n3"]},
         # the analyses of issue 11 over every stored run of the settings with learned runs
