@@ -44,6 +44,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
         + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("final", "PP-N3-PO-v0", "IS"), ("final", "TJ-N3-v0", "IS (H=3)"), ("final", "TJ-N3-v0", "IS (H=7)")]
+        + [("final@", "TJ-N3-v0", "IS (H=3)", 50_000), ("diff", "TJ-N3-v0", "IS (H=3)", "MADDPG")]
         + [("diff", "PP-N2-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in PP_N2_100K]
         + [("diff@", "PP-N2-v0", a, "MADDPG", 50_000) for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
@@ -93,8 +94,9 @@ QUOTED: dict[str, list[tuple]] = {
                             + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC")]
                             + [("diff@", "CN-N3-v0", a, "MADDPG", 50_000) for a in ("DIAL", "ATOC", "IS")]),
     "experiments/fig4.md": (
-        [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")] + [("final@", "TJ-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS")]
-        + [("diff@", "TJ-N3-v0", "IS", "MADDPG", 50_000)]
+        [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")]
+        + [("final@", "TJ-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS", "IS (H=3)")]
+        + [("diff@", "TJ-N3-v0", a, "MADDPG", 50_000) for a in ("IS", "IS (H=3)")]
         + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("IS (H=3)", "IS", "IS (H=7)")]
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
