@@ -518,7 +518,7 @@ def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_s
 
     runs = {"PP N=2": "PP-N2-v0__is-H5__100000steps__seeds0-1-2-3-4__short",
             "PP N=3": "PP-N3-v0__is-H5__100000steps__seeds0-1-2-3-4__short",
-            "PO": "PP-N3-PO-v0__is-H5__50000steps__seeds0-1-2-3-4__short"}
+            "PO": "PP-N3-PO-v0__is-H5__100000steps__seeds0-1-2-3-4__short"}
     assert set(runs.values()) <= set(analysis.stored_runs(BOOK / "results", ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"], ("is",)))
     acc, att = analysis.imagination_study(BOOK / "results", list(runs.values()), 10)
     s = analysis.accuracy_summary(acc)
@@ -539,10 +539,11 @@ def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_s
     n2, n3, po = (check.loc[runs[k]] for k in runs)
     assert (n2["most_attended_k"], n3["most_attended_k"], n2["reading_holds"], n3["reading_holds"]) == (0, 0, False, False)
     assert f"the best predicted is $k={n2['best_predicted_k']}$ (PP $N=2$) and $k={n3['best_predicted_k']}$ (PP $N=3$)" in text
-    assert po["reading_holds"] and po["most_attended_k"] == 4
-    k0 = steps[(steps["run"] == runs["PO"]) & (steps["k"] == 0)]["attention"].iloc[0]
-    assert f"by {po['farthest_attention']:.3f} of weight against {k0:.3f} for $k=0$" in text
-    assert po["farthest_attention"] - steps[steps["run"] == runs["PO"]]["attention"].drop_duplicates().nlargest(2).iloc[1] < 0.01
+    # at 100,000 steps the partially observable run's reading fails too: k=1 most attended and best predicted
+    assert not po["reading_holds"] and po["most_attended_k"] == 1 and po["best_predicted_k"] == 1
+    k1 = steps[(steps["run"] == runs["PO"]) & (steps["k"] == 1)]["attention"].iloc[0]
+    assert (f"the most attended step is $k=1$ ({k1:.3f} of weight, against {po['farthest_attention']:.3f} for the farthest, $k=4$), "
+            "which is also the best predicted") in text
 
 
 def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_runs):
