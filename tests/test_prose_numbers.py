@@ -67,6 +67,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
+        + [("final@", "TJ-N3-v0", "IS (no attention)", 50_000), ("diff@", "TJ-N3-v0", "IS", "IS (no attention)", 50_000),
+           ("diff@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000), ("early@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000)]
         + [("diff", "TJ-N4-v0", "IS", b) for b in SIX if b != "IS"]
         + [("diff", "TJ-N4-v0", a, "MADDPG") for a in SIX if a not in ("IS", "MADDPG")]
         + [("final", "PP-N4-v0", lab) for lab in PP_N4]
@@ -101,6 +103,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
+        + [("final@", "TJ-N3-v0", "IS (no attention)", 50_000), ("diff@", "TJ-N3-v0", "IS", "IS (no attention)", 50_000),
+           ("diff@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000), ("early@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000)]
         + [("final", "PP-N4-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)", "IS (no attention)")]
         + [("diff", "PP-N4-v0", "IS (H=7)", "MADDPG")] + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff", "PP-N4-v0", "IS", "MADDPG")]
