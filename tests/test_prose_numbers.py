@@ -44,7 +44,9 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
         + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
         + [("final", "PP-N3-PO-v0", "IS"), ("final", "TJ-N3-v0", "IS (H=3)"), ("final", "TJ-N3-v0", "IS (H=7)")]
-        + [("final@", "TJ-N3-v0", "IS (H=3)", 50_000), ("diff", "TJ-N3-v0", "IS (H=3)", "MADDPG")]
+        + [("final@", "TJ-N3-v0", lab, 50_000) for lab in ("IS (H=3)", "IS (H=7)", "IS (no attention)")]
+        + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("IS (H=3)", "IS (H=7)")] + [("diff@", "TJ-N3-v0", "IS (H=7)", "MADDPG", 50_000)]
+        + [("early@", "TJ-N3-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
         + [("diff", "PP-N2-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in PP_N2_100K]
         + [("diff@", "PP-N2-v0", a, "MADDPG", 50_000) for a in ("DIAL", "TarMAC", "ATOC", "IS", "Comm-OA")]
@@ -97,8 +99,9 @@ QUOTED: dict[str, list[tuple]] = {
                             + [("diff@", "CN-N3-v0", a, "MADDPG", 50_000) for a in ("DIAL", "ATOC", "IS")]),
     "experiments/fig4.md": (
         [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")]
-        + [("final@", "TJ-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS", "IS (H=3)")]
-        + [("diff@", "TJ-N3-v0", a, "MADDPG", 50_000) for a in ("IS", "IS (H=3)")]
+        + [("final@", "TJ-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS", "IS (H=3)", "IS (H=7)")]
+        + [("diff@", "TJ-N3-v0", a, "MADDPG", 50_000) for a in ("IS", "IS (H=3)", "IS (H=7)")]
+        + [("early@", "TJ-N3-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
         + [("diff", "TJ-N3-v0", a, "MADDPG") for a in ("IS (H=3)", "IS", "IS (H=7)")]
         + [("early", "TJ-N3-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final", "TJ-N3-v0", "IS (no attention)"), ("diff", "TJ-N3-v0", "IS", "IS (no attention)"),
@@ -333,7 +336,9 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
                                               ("TJ-N3-v0", "IS", True), ("TJ-N3-v0", "ATOC", True),
                                               ("TJ-N4-v0", "MADDPG", False), ("TJ-N4-v0", "Comm-OA", False),
                                               ("TJ-N4-v0", "DIAL", False), ("TJ-N4-v0", "TarMAC", False),
-                                              ("TJ-N4-v0", "ATOC", False), ("TJ-N4-v0", "IS", False)])
+                                              ("TJ-N4-v0", "ATOC", False), ("TJ-N4-v0", "IS", False),
+                                              ("PP-N3-PO-v0", "IS", True), ("TJ-N3-v0", "IS (H=3)", True),
+                                              ("TJ-N3-v0", "IS (H=7)", True), ("TJ-N3-v0", "IS (no attention)", True)])
 def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_runs, env, label, same):
     """book/rerun.md: the 100,000-step runs trained from the start repeat the stored 50,000-step runs'
     first 50,000 steps bit for bit on CN N=3 and not on PP N=4."""
@@ -346,7 +351,10 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
     if env == "PP-N3-v0":
         assert "On PP $N=3$ every retrain repeated its stored run bit for bit: MADDPG, ATOC, IS, DIAL, TarMAC and Comm-OA." in text
     if label == "MADDPG-p":
-        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that thirty-six 100,000-step runs were trained" in text
+        assert "So did Fig. 6's MADDPG-p on PP $N=2$ and on PP $N=3$, and all six on TJ $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS)." in text and "so that forty 100,000-step runs were trained" in text
+    if env == "PP-N3-PO-v0" or "(" in label:
+        assert ("So did the four trained on 2026-12-22's second fresh machine: Table 1's IS partially observable and Fig. 4's three "
+                "TJ $N=3$ variants ($H=3$, $H=7$, without attention).") in text
     assert ("the six on CN $N=3$ (MADDPG, DIAL, TarMAC, Comm-OA, ATOC and IS) repeated the stored runs' first 50,000 steps bit for bit, "
             "the four on PP $N=4$ (DIAL, TarMAC, Comm-OA and ATOC) and all six on TJ $N=4$ did not, and on PP $N=2$ five did (MADDPG, TarMAC, Comm-OA, ATOC "
             "and IS) while DIAL repeated its seeds 0-2 bit for bit and not seeds 3 and 4") in text
