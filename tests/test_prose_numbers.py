@@ -77,6 +77,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff", "PP-N4-v0", a, "MADDPG") for a in PP_N4 if a != "MADDPG"]
         + [("diff", "PP-N4-v0", "IS", b) for b in PP_N4 if b not in ("IS", "MADDPG")]
         + [("final", "PP-N4-v0", "IS (H=3)"), ("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS")]
+        + [("final@", "PP-N4-v0", "IS (H=3)", 50_000), ("diff@", "PP-N4-v0", "IS (H=3)", "MADDPG", 50_000),
+           ("diff@", "PP-N4-v0", "IS (H=3)", "IS", 50_000)]
         + [("final", "PP-N4-v0", "IS (no attention)"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
         + [("final", "PP-N4-v0", "IS (H=7)"), ("diff", "PP-N4-v0", "IS (H=7)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS (H=7)")]
@@ -111,6 +113,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final", "PP-N4-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)", "IS (no attention)")]
         + [("diff", "PP-N4-v0", "IS (H=7)", "MADDPG")] + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff", "PP-N4-v0", "IS", "MADDPG")]
+        + [("final@", "PP-N4-v0", "IS (H=3)", 50_000), ("diff@", "PP-N4-v0", "IS (H=3)", "MADDPG", 50_000)]
         + [("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
     ),
@@ -265,9 +268,18 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert (f"their mean $Q$ {auth.loc[0, 'q_mean']:.1f} and {auth.loc[1, 'q_mean']:.1f} at 80,000 steps with test returns of "
             f"{auth.loc[0, 'eval_return']:.1f} and {auth.loc[1, 'eval_return']:.1f}") in text
     # Fig. 4's bullet: IS with H=3 on the same setting
-    h3 = above[above.index.get_level_values("label") == "IS (H=3)"]
-    assert sorted(h3.index) == [("IS (H=3)", 12_500), ("IS (H=3)", 42_500)]
-    assert f"{h3.iloc[0]:.2f} at 12,500 steps and {h3.iloc[1]:.2f} at 42,500" in text
+    h3 = above[above.index.get_level_values("label") == "IS (H=3)"].droplevel("label")
+    assert sorted(h3.loc[:50_000].index) == [15_000, 22_500, 32_500, 40_000]
+    assert (f"passed 6.2 at four evaluations up to 50,000 steps, {h3[15_000]:.2f} at 15,000, {h3[22_500]:.2f} at 22,500, "
+            f"{h3[32_500]:.2f} at 32,500 and {h3[40_000]:.2f} at 40,000") in text
+    h3_late = means.loc["IS (H=3)"].loc[52_500:]  # after 50,000 steps: above random from 65,000 steps on
+    assert (h3_late.loc[65_000:] > random).all() and not (h3_late.loc[62_500] > random)
+    assert (f"its mean passed 6.2 at {int((h3_late > random).sum())} of the {len(h3_late)} evaluations after 50,000 steps, every one "
+            f"from 65,000 steps on ({h3_late.loc[65_000]:.2f} there, {h3_late.loc[100_000]:.2f} at 100,000)") in text
+    h3_finals = report.final_per_seed(d, "PP-N4-v0", "IS (H=3)")
+    assert "its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in h3_finals[:-1]) + f" and {h3_finals[-1]:.1f}" in text
+    last = d[(d["label"] == "IS (H=3)") & (d["step"] == 100_000)].set_index("seed")["eval_return"]
+    assert last.idxmax() == 4 and f"(seed 4 evaluated at {last[4]:.1f} at 100,000 steps)" in text
     # IS with H=7 and IS without attention
     h7 = above[above.index.get_level_values("label") == "IS (H=7)"]
     assert sorted(h7.index) == [("IS (H=7)", s) for s in (17_500, 22_500, 47_500)]
@@ -867,14 +879,15 @@ def test_the_reproduction_page_quotes_the_retrains_that_are_replicates(short_run
     pairs = report.retrain_pairs(short_runs)
     rep = pairs[pairs["same_seeds"] == 0]
     assert sorted(zip(rep["env"], rep["label"])) == sorted(
-        [("PP-N4-v0", lab) for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC")] + [("TJ-N4-v0", lab) for lab in SIX])
+        [("PP-N4-v0", lab) for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC", "IS (H=3)")] + [("TJ-N4-v0", lab) for lab in SIX])
     assert (rep["budget"] == 50_000).all() and (rep["seeds"] == 5).all() and rep["contains_zero"].all()
     # every other pair repeated all its seeds but PP N=2's DIAL (seeds 0-2)
     rest = pairs[pairs["same_seeds"] > 0]
     assert rest.loc[rest["same_seeds"] < rest["seeds"], ["env", "label", "same_seeds"]].values.tolist() == [["PP-N2-v0", "DIAL", 3]]
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     d = rep.set_index(["env", "label"])["difference"]
-    pp = ", ".join(f"{d[('PP-N4-v0', lab)]} for {lab}" for lab in ("DIAL", "TarMAC", "Comm-OA")) + f" and {d[('PP-N4-v0', 'ATOC')]} for ATOC"
+    pp = (", ".join(f"{d[('PP-N4-v0', lab)]} for {lab}" for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC"))
+          + f" and {d[('PP-N4-v0', 'IS (H=3)')]} for IS (H=3)")
     tj = ", ".join(f"{d[('TJ-N4-v0', lab)]} for {lab}" for lab in SIX[:-1]) + f" and {d[('TJ-N4-v0', 'IS')]} for IS"
     n = WORDS[len(rep)]
     assert f"{n.capitalize()} stored 50,000-step runs were retrained" in text
