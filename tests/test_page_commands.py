@@ -59,8 +59,8 @@ def test_every_printed_command_is_accepted(page, line):
 
     if not argv:  # the bare command, named in prose
         return
-    if argv[0] == "sweep" and len(argv) == 1:
-        return  # "python -m is_core sweep" named in prose, not a call
+    if argv[0] in ("sweep", "merge") and len(argv) == 1:
+        return  # "python -m is_core sweep" (or merge) named in prose, not a call
     if "--help" in argv:
         with pytest.raises(SystemExit) as done:
             build_parser().parse_args(argv)
