@@ -181,8 +181,9 @@ def reached_total_steps(metrics, total_steps: int) -> bool:
 def load_all_metrics(root: str | Path, complete_only: bool = True):
     """Concatenated metrics of every run below ``root``, with a ``run`` column (folder name)
     the config fields ``horizon`` and ``attention`` (to tell ablations apart), ``total_steps`` and
-    ``warmup_steps``, the run's ``recipe``, and ``shard``, the index of the process that trained
-    the row's seed (0 everywhere but in a run merged from seed shards, :mod:`is_core.shards`) (:func:`is_core.config.recipe_name`).
+    ``warmup_steps``, the run's ``recipe`` (:func:`is_core.config.recipe_name`), and ``shard``, the
+    index of the process that trained the row's seed (0 everywhere but in a run merged from seed
+    shards, :mod:`is_core.shards`).
 
     ``complete_only``: leave out runs that have not reached their ``total_steps`` (still
     training, or killed), so that no comparison mixes budgets without saying so."""

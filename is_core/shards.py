@@ -109,22 +109,22 @@ def merge_seed_shards(shards: Sequence[str | Path], results: str | Path | None =
     tmp.mkdir(parents=True)
     if all(with_weights):
         states = [torch.load(d / "weights.pt", map_location="cpu", weights_only=True) for d in dirs]
-        atomic_write_bytes(tmp / "weights.pt", lambda f: torch.save(_stack_states(states, cfgs, seeds, dirs), f))
+        atomic_write_bytes(tmp / "weights.pt", lambda f: torch.save(_stack_states(states, cfgs, dirs), f))
     write_metrics(tmp, rows.to_dict("records"))
     atomic_write_bytes(tmp / "config.json", lambda f: f.write(json.dumps(record, indent=2).encode()))
     tmp.rename(out)
     return out
 
 
-def _stack_states(states, cfgs, seeds, dirs) -> dict[str, torch.Tensor]:
+def _stack_states(states, cfgs, dirs) -> dict[str, torch.Tensor]:
     """The shards' state dicts as one, every tensor concatenated along its leading seed axis and
-    put in ``seeds`` order."""
+    put in ascending seed order (the merged run's)."""
     keys = list(states[0])
     for d, s in zip(dirs[1:], states[1:]):
         if list(s) != keys:
             raise ValueError(f"{d.name}'s weights.pt holds other tensors than {dirs[0].name}'s")
-    where = [(k, j) for k, c in enumerate(cfgs) for j in range(len(c.seeds))]  # (shard, row) of each seed, shards' order
-    order = sorted(range(len(where)), key=lambda i: cfgs[where[i][0]].seeds[where[i][1]])
+    stacked = [seed for c in cfgs for seed in c.seeds]  # the rows of the concatenation, shard after shard
+    order = sorted(range(len(stacked)), key=stacked.__getitem__)  # -> the rows in ascending seed order
     out = {}
     for key in keys:
         parts = []
