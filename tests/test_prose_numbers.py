@@ -299,6 +299,20 @@ def stored_and_retrained(short_runs, env: str, label: str):
     return old, new
 
 
+def test_fig4s_pp_n4_prose_quotes_the_stored_50k_run_its_sharded_run_replaces(short_runs):
+    """PP N=4's IS with H=3 at 100,000 steps was trained as seed shards; the pages read its first 50,000
+    steps and also quote what the stored 50,000-step run (its own folder) gave."""
+    d = short_runs[(short_runs["env"] == "PP-N4-v0") & (short_runs["label"] == "IS (H=3)")]
+    old = d[d["run"] == "PP-N4-v0__is-H3__50000steps__seeds0-1-2-3-4__short"]
+    quoted = report.quote(report.final_per_seed(old, "PP-N4-v0", "IS (H=3)"))
+    assert f"the stored 50,000-step run gave {quoted}" in (BOOK / "reproduction.md").read_text()
+    assert f"the stored 50,000-step run gave {quoted}" in (BOOK / "experiments" / "fig4.md").read_text()
+    merged = d[d["run"] == "PP-N4-v0__is-H3__100000steps__seeds0-1-2-3-4__short"]
+    from is_core.shards import shard_seeds
+
+    assert shard_seeds(BOOK / "results" / merged["run"].iloc[0]) == [(0, 1, 2), (3, 4)]
+
+
 def test_the_rerun_page_quotes_the_retrained_comm_oa_run_as_stored(short_runs):
     """book/rerun.md compares PP N=4's Comm-OA run retrained from the start on another machine
     (100,000 steps) with the stored 50,000-step run: same numbers through the warm-up, the sixth
