@@ -280,6 +280,10 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert "its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in h3_finals[:-1]) + f" and {h3_finals[-1]:.1f}" in text
     last = d[(d["label"] == "IS (H=3)") & (d["step"] == 100_000)].set_index("seed")["eval_return"]
     assert last.idxmax() == 4 and f"(seed 4 evaluated at {last[4]:.1f} at 100,000 steps)" in text
+    h5_best = d[(d["label"] == "IS") & (d["step"] == 100_000)]["eval_return"].max()
+    assert f"(the best seed of $H=5$ evaluated at {h5_best:.1f} at 100,000 steps)" in text
+    fig4_text = (BOOK / "experiments" / "fig4.md").read_text()
+    assert f"seed 4 evaluated at {last[4]:.1f} at 100,000 steps (the best seed of $H=5$ there: {h5_best:.1f})" in fig4_text
     # IS with H=7 and IS without attention
     h7 = above[above.index.get_level_values("label") == "IS (H=7)"]
     assert sorted(h7.index) == [("IS (H=7)", s) for s in (17_500, 22_500, 47_500)]
