@@ -13,8 +13,9 @@ of the stacked run of the same seeds, as a rerun on another machine is (book: ho
 copy of it. Its ``config.json`` lists the shards (``shards``: run folder, seeds, commit, machine), and
 the cost of the run is the sum of the shards' (:func:`is_core.runs.run_seconds`).
 
-A merged run has no ``checkpoint.pt``: a longer run continues each shard (its checkpoint, kept by
-``store``) and is merged again.
+A merged run has no ``checkpoint.pt`` (so no longer job continues it): a longer budget runs
+``sweep --seeds`` per shard again, each continuing its shard's checkpoint where that is on disk
+beside it or in the keep folder (:func:`is_core.sweep.shorter_run`), and merges again.
 """
 from __future__ import annotations
 

@@ -317,6 +317,27 @@ def test_fig4s_pp_n4_prose_quotes_the_stored_50k_run_its_sharded_run_replaces(sh
     assert shard_seeds(BOOK / "results" / merged["run"].iloc[0]) == [(0, 1, 2), (3, 4)]
 
 
+def test_fig4s_job_times_are_the_logged_ones():
+    """book/experiments/fig4.md: the 100,000-step runs of 2026-12-22 as their folders logged them (wall and
+    CPU seconds at the last step; the job time, from the sweep's log, within 2.5% above the logged wall
+    time), and the PP N=4 H=3 shards' CPU seconds as the merged folder keeps them per shard."""
+    from is_core.runs import load_metrics
+
+    text = " ".join((BOOK / "experiments" / "fig4.md").read_text().split())
+    quoted = {"is-H3": (2_123, "$H=3$ {job:,} s ({wall:,} s of logged training wall time, {cpu:,} s of CPU time"),
+              "is-H7": (2_846, "$H=7$ {job:,} s ({wall:,} s, {cpu:,} s"),
+              "is-H5-noatt": (2_405, "IS without attention {job:,} s ({wall:,} s, {cpu:,} s")}
+    for variant, (job, pattern) in quoted.items():
+        m = load_metrics(BOOK / "results" / f"TJ-N3-v0__{variant}__100000steps__seeds0-1-2-3-4__short")
+        last = m[(m["step"] == 100_000) & (m["seed"] == 0)].iloc[0]
+        wall, cpu = round(last["wall_time_s"]), round(last["cpu_time_s"])
+        assert 1.0 <= job / last["wall_time_s"] <= 1.025 and pattern.format(job=job, wall=wall, cpu=cpu) in text
+    m = load_metrics(BOOK / "results" / "PP-N4-v0__is-H3__100000steps__seeds0-1-2-3-4__short")
+    cpu = m[m["step"] == 100_000].set_index("seed")["cpu_time_s"]
+    assert cpu[0] == cpu[1] == cpu[2] and cpu[3] == cpu[4]  # one process per shard
+    assert f"({round(cpu[0]):,} s and {round(cpu[3]):,} s of CPU time) against the dry run's 0.73 h and 0.49 h" in text
+
+
 def test_the_rerun_page_quotes_the_retrained_comm_oa_run_as_stored(short_runs):
     """book/rerun.md compares PP N=4's Comm-OA run retrained from the start on another machine
     (100,000 steps) with the stored 50,000-step run: same numbers through the warm-up, the sixth
