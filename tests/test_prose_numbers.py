@@ -336,6 +336,11 @@ def test_fig4s_job_times_are_the_logged_ones():
     cpu = m[m["step"] == 100_000].set_index("seed")["cpu_time_s"]
     assert cpu[0] == cpu[1] == cpu[2] and cpu[3] == cpu[4]  # one process per shard
     assert f"({round(cpu[0]):,} s and {round(cpu[3]):,} s of CPU time) against the dry run's 0.73 h and 0.49 h" in text
+    # Table 1's partially observable run, trained the same day (book/experiments/table1.md)
+    po = load_metrics(BOOK / "results" / "PP-N3-PO-v0__is-H5__100000steps__seeds0-1-2-3-4__short")
+    last = po[(po["step"] == 100_000) & (po["seed"] == 0)].iloc[0]
+    assert 1.0 <= 2_756 / last["wall_time_s"] <= 1.025
+    assert f"(2,756 s, {round(last['cpu_time_s']):,} s of CPU time," in " ".join((BOOK / "experiments" / "table1.md").read_text().split())
 
 
 def test_the_rerun_page_quotes_the_retrained_comm_oa_run_as_stored(short_runs):
