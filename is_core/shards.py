@@ -137,3 +137,28 @@ def _stack_states(states, cfgs, dirs) -> dict[str, torch.Tensor]:
             parts.append(t)
         out[key] = torch.cat(parts)[order].clone()
     return out
+
+
+def carried_shard_problems(shard: str | Path, results: str | Path, seeds: Sequence[int] = (0, 1, 2, 3, 4)) -> list[str]:
+    """What is wrong with a shard kept in git while its partners are trained on another machine
+    (``runs/shards``): empty when it is finished, has its ``weights.pt`` (the merge needs every
+    shard's or none), holds some of the run's ``seeds`` but not all, and no run of its config below
+    ``results`` holds its seeds yet (a merged run makes the shard stale)."""
+    from .runs import find_runs
+
+    shard = Path(shard)
+    cfg = load_config(shard)
+    problems = []
+    end = int(load_metrics(shard)["step"].max()) if (shard / "metrics.csv").exists() else 0
+    if end < cfg.total_steps:
+        problems.append(f"{shard.name}: not finished ({end:,} of {cfg.total_steps:,} steps)")
+    if not (shard / "weights.pt").exists():
+        problems.append(f"{shard.name}: no weights.pt (its partners will have theirs)")
+    if not set(cfg.seeds) < set(seeds):
+        problems.append(f"{shard.name}: holds every seed of its run, {tuple(seeds)}: not a shard")
+    same = {k: v for k, v in cfg.to_dict().items() if k != "seeds"}
+    for run in find_runs(results) if Path(results).exists() else []:
+        other = load_config(run)
+        if set(cfg.seeds) <= set(other.seeds) and {k: v for k, v in other.to_dict().items() if k != "seeds"} == same:
+            problems.append(f"{shard.name}: merged already into {run.name}; git rm -r it")
+    return problems

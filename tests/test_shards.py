@@ -118,3 +118,47 @@ def test_cli_merge_and_sweep_seed_shards(shards, tmp_path, capsys):
     assert main(["sweep", "fig3-pp-n4", "--profile", "short-200k", "--match", "__maddpg__", "--seeds", "3", "4",
                  "--results", str(tmp_path), "--dry-run"]) == 0
     assert "PP-N4-v0__maddpg__200000steps__seeds3-4__short" in capsys.readouterr().out
+
+
+
+CARRIED = Path(__file__).resolve().parents[1] / "runs" / "shards"
+RESULTS = Path(__file__).resolve().parents[1] / "book" / "results"
+
+
+def test_every_carried_shard_is_finished_partial_and_not_yet_merged():
+    """runs/shards holds finished seed shards waiting for their partners (runs/shards/README.md)."""
+    from is_core.runs import find_runs
+    from is_core.shards import carried_shard_problems
+
+    problems = [p for shard in (find_runs(CARRIED) if CARRIED.exists() else []) for p in carried_shard_problems(shard, RESULTS)]
+    assert not problems, "\n".join(problems)
+
+
+def test_carried_shard_problems_names_each_fault(shards, tmp_path):
+    from is_core.shards import carried_shard_problems
+
+    root, a, b = shards
+    results = tmp_path / "results"
+    results.mkdir()
+    assert carried_shard_problems(a, results, seeds=(0, 1, 2)) == []  # seeds (2, 0) of 0-2, nothing merged yet
+    assert carried_shard_problems(a, results, seeds=(0, 2)) == [f"{a.name}: holds every seed of its run, (0, 2): not a shard"]
+    merge_seed_shards([a, b], results)
+    merged = run_name(preset("tiny", scheme="is", seeds=(0, 1, 2), **BASE))
+    assert carried_shard_problems(b, results, seeds=(0, 1, 2)) == [f"{b.name}: merged already into {merged}; git rm -r it"]
+    unfinished = tmp_path / a.name
+    shutil.copytree(a, unfinished)
+    m = load_metrics(unfinished)
+    m[m["step"] < m["step"].max()].to_csv(unfinished / "metrics.csv", index=False)
+    (unfinished / "weights.pt").unlink()
+    assert carried_shard_problems(unfinished, tmp_path / "none", seeds=(0, 1, 2)) == [
+        f"{a.name}: not finished (500 of 1,000 steps)", f"{a.name}: no weights.pt (its partners will have theirs)"]
+
+
+def test_the_carried_shards_folder_is_tracked_and_its_checkpoints_are_not():
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    ignored = subprocess.run(["git", "check-ignore", "-q", "runs/shards/README.md"], cwd=root).returncode == 0
+    assert not ignored, "runs/shards must be tracked (.gitignore: /runs/* then !/runs/shards/)"
+    for path in ("runs/shards/x/checkpoint.pt", "runs/staging/x/metrics.csv", "runs/checkpoints/x/checkpoint.pt"):
+        assert subprocess.run(["git", "check-ignore", "-q", path], cwd=root).returncode == 0, f"{path} should be git-ignored"
