@@ -65,7 +65,9 @@ PROFILES: ProfileTable = {
                  "schemes": [], "profile": "short", "results": "book/results", "train_missing": False,
                  # the panels stored at 100,000 steps too, drawn a second time at that budget
                  "longer_profile": "short-100k", "longer_experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4", "fig3-cn-n3", "fig3-tj-n3",
-                                                                             "fig3-tj-n4"]},
+                                                                             "fig3-tj-n4"],
+                 # and the panel with runs stored past 100,000 steps, each scheme at its longest budget
+                 "longest_profile": "short-200k", "longest_experiments": ["fig3-pp-n4"]},
         # Table 1 and Fig. 5 evaluate the weights of each seed's longest stored IS run (the ones store keeps)
         "fig5": {"experiments": ["table1"], "env": "PP-N3-v0", "profile": "short", "results": "book/results",
                  "train_missing": False, "longer_profile": "short-100k"},
@@ -82,7 +84,7 @@ PROFILES: ProfileTable = {
         # the message ablation replays every stored run of PP-N2 (CI's default: the short recipe's only)
         "message_ablation": {"recipes": []},
         # one table per recipe of stored runs: the short recipe's PP-N2 grid, then round 1's 30,000-step runs
-        "reproduction": {"results": "book/results", "recipes": ["short", "paper_r1"], "fig3_profiles": ["short", "short-100k"]},
+        "reproduction": {"results": "book/results", "recipes": ["short", "paper_r1"], "fig3_profiles": ["short", "short-100k", "short-200k"]},
     },
     # Everything at the paper's scale (hours for the training notebooks).
     "full": {
