@@ -23,6 +23,8 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: (the prose quotes them at 100,000 and at 50,000 steps)
 PP_N4 = SIX
 PP_N4_100K = SIX
+#: and those stored at 200,000 steps too (quoted at 200,000, 100,000 and 50,000 steps)
+PP_N4_200K = ("IS",)
 #: the schemes stored at 100,000 steps on PP N=2 (quoted at 100,000 and at 50,000 steps)
 PP_N2_100K = SIX
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
@@ -30,7 +32,7 @@ CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
 TJ_N3_100K = SIX
 #: and on TJ N=4 (quoted at 100,000 steps, the panel at 50,000)
-WORDS = {n: w for n, w in enumerate("zero one two three four five six seven eight nine ten eleven twelve".split())}
+WORDS = {n: w for n, w in enumerate("zero one two three four five six seven eight nine ten eleven twelve thirteen".split())}
 TJ_N4_100K = SIX
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
@@ -73,7 +75,7 @@ QUOTED: dict[str, list[tuple]] = {
            ("diff@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000), ("early@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000)]
         + [("diff", "TJ-N4-v0", "IS", b) for b in SIX if b != "IS"]
         + [("diff", "TJ-N4-v0", a, "MADDPG") for a in SIX if a not in ("IS", "MADDPG")]
-        + [("final", "PP-N4-v0", lab) for lab in PP_N4]
+        + [("final", "PP-N4-v0", lab) if lab not in PP_N4_200K else ("final@", "PP-N4-v0", lab, 100_000) for lab in PP_N4] + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
         + [("diff", "PP-N4-v0", a, "MADDPG") for a in PP_N4 if a != "MADDPG"]
         + [("diff", "PP-N4-v0", "IS", b) for b in PP_N4 if b not in ("IS", "MADDPG")]
         + [("final", "PP-N4-v0", "IS (H=3)"), ("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS")]
@@ -90,7 +92,9 @@ QUOTED: dict[str, list[tuple]] = {
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
                             + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
                             + [("final@", "CN-N3-v0", lab, 50_000) for lab in CN_N3_100K]
-                            + [("final", "PP-N4-v0", lab) for lab in PP_N4]
+                            + [("final", "PP-N4-v0", lab) if lab not in PP_N4_200K else ("final@", "PP-N4-v0", lab, 100_000)
+                               for lab in PP_N4]
+                            + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
                             + [("diff", "PP-N4-v0", "IS", "MADDPG")]
                             + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K]
                             + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
@@ -110,7 +114,8 @@ QUOTED: dict[str, list[tuple]] = {
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
         + [("final@", "TJ-N3-v0", "IS (no attention)", 50_000), ("diff@", "TJ-N3-v0", "IS", "IS (no attention)", 50_000),
            ("diff@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000), ("early@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000)]
-        + [("final", "PP-N4-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)", "IS (no attention)")]
+        + [("final", "PP-N4-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS (H=7)", "IS (no attention)")]
+        + [("final@", "PP-N4-v0", "IS", 100_000)] + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
         + [("diff", "PP-N4-v0", "IS (H=7)", "MADDPG")] + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff", "PP-N4-v0", "IS", "MADDPG")]
         + [("final@", "PP-N4-v0", "IS (H=3)", 50_000), ("diff@", "PP-N4-v0", "IS (H=3)", "MADDPG", 50_000)]
@@ -203,7 +208,22 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     scores, envs = score_matrices(short_runs, SIX, refs)
     k = envs.index("PP-N4-v0")
     p4 = probability_of_improvement(scores["IS"][:, [k]], scores["MADDPG"][:, [k]])
-    assert f"beats one of MADDPG in {p4:.0%} of the pairs there" in bullet
+    assert f"a run of IS beats one of MADDPG in {p4:.0%} of the pairs at 100,000 steps" in bullet
+    d4 = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    at50, _ = score_matrices(d4[d4["step"] <= 50_000], SIX, refs, envs=["PP-N4-v0"])
+    assert "at 50,000 steps, where neither scheme had learned" in bullet
+    # the same view with PP N=4's stored 100,000-step IS run, the replicate its 200,000-step run replaced
+    without = short_runs[short_runs["run"] != "PP-N4-v0__is-H5__200000steps__seeds0-1-2-3-4__short"]
+    iqm0, imp0, _ = aggregate_view(without, SIX, refs)
+    r0 = imp0[imp0["baseline"] == "MADDPG"].iloc[0]
+    assert iqm0[["iqm", "low", "high"]].round(3).equals(iqm[["iqm", "low", "high"]].round(3))
+    assert f"the probability over MADDPG was {r0.probability:.2f} [{r0.low:.2f}, {r0.high:.2f}] and the IQMs the same" in bullet
+    s0, e0 = score_matrices(without, SIX, refs)
+    p0 = probability_of_improvement(s0["IS"][:, [e0.index("PP-N4-v0")]], s0["MADDPG"][:, [e0.index("PP-N4-v0")]])
+    assert f"none of whose seeds had taken off, {p0:.0%}; so" in bullet
+    over = imp[imp["baseline"] == "MADDPG"].iloc[0]
+    assert f"only the interval over MADDPG excludes 0.5, by {over.low - 0.5:.2f})" in bullet
+    assert f"it was {probability_of_improvement(at50['IS'], at50['MADDPG']):.0%}, and with the stored replicate" in bullet
 
 
 def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs):
@@ -212,18 +232,22 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     from is_core.train import reference_returns
 
     random = reference_returns("PP-N4-v0")["random"]
-    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])  # a seed's longest run only
+    longest = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])  # a seed's longest run only
+    ends = longest[longest["label"].isin(SIX)].groupby("label")["step"].max()
+    assert set(ends.items()) == {(lab, 200_000 if lab in PP_N4_200K else 100_000) for lab in PP_N4_100K}
+    d = longest[longest["step"] <= 100_000]  # this bullet: the panel up to the 100,000 steps all six reached
     means = d.groupby(["label", "step"])["eval_return"].mean()
     above = means[means > random]
     text = (BOOK / "reproduction.md").read_text()
     assert f"random actions {random:.1f}" in text
     fig3 = above[above.index.get_level_values("label").isin(SIX)]
-    assert set(d[d["label"].isin(SIX)].groupby("label")["step"].max().items()) == {(lab, 100_000) for lab in PP_N4_100K}
     early = fig3[fig3.index.get_level_values("step") <= 50_000]  # up to 50,000 steps: the panel's common budget
-    assert sorted(early.index) == sorted([("ATOC", 15_000), ("ATOC", 17_500), ("IS", 17_500), ("TarMAC", 17_500), ("TarMAC", 30_000)])
-    assert f"IS's at 17,500 steps ({above[('IS', 17_500)]:.2f})" in text
+    assert sorted(early.index) == sorted([("ATOC", 15_000), ("ATOC", 17_500), ("IS", 12_500), ("IS", 17_500), ("IS", 50_000),
+                                          ("TarMAC", 17_500), ("TarMAC", 30_000)])
+    assert (f"IS's at 12,500, 17,500 and 50,000 steps ({above[('IS', 12_500)]:.2f}, {above[('IS', 17_500)]:.2f} and "
+            f"{above[('IS', 50_000)]:.2f})") in text
     assert f"TarMAC's at 17,500 and 30,000 steps ({above[('TarMAC', 17_500)]:.2f} and {above[('TarMAC', 30_000)]:.2f})" in text
-    words = {6: "six", 9: "nine", 16: "16", 18: "18", 20: "20"}
+    words = {6: "six", 9: "nine", 10: "ten", 16: "16", 18: "18", 20: "20"}
     assert f"ATOC's at 15,000 and 17,500 steps ({above[('ATOC', 15_000)]:.2f} and {above[('ATOC', 17_500)]:.2f})" in text
     atoc = means.loc["ATOC"].loc[52_500:]  # ATOC after 50,000 steps: above random from 62,500 steps on
     assert (atoc.loc[62_500:] > random).all() and not (atoc.loc[60_000] > random)
@@ -233,10 +257,16 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert "its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in finals[:-1]) + f" and {finals[-1]:.1f}" in text
     late = {lab: sorted(s for (l, s) in fig3.index if l == lab and s > 50_000) for lab in PP_N4_100K}
     assert late["MADDPG"] == [85_000, 97_500] and late["DIAL"] == [90_000, 95_000] and late["Comm-OA"] == [87_500, 97_500]
-    assert late["IS"] == [65_000, 80_000, 82_500, 87_500, 95_000, 97_500, 100_000]
-    after = means.loc["IS"].loc[80_000:]
-    assert f"passed 6.2 at 65,000 steps ({above[('IS', 65_000)]:.2f}) and at {words[int((after > random).sum())]} of the {words[len(after)]} evaluations from 80,000 steps on" in text
-    assert f"({above[('IS', 95_000)]:.2f}, {above[('IS', 97_500)]:.2f} and {above[('IS', 100_000)]:.2f} at 95,000, 97,500 and 100,000 steps)" in text
+    assert late["IS"] == [70_000, 72_500] + list(range(77_500, 100_001, 2_500))
+    after = means.loc["IS"].loc[77_500:]
+    assert (f"passed 6.2 at 70,000 and 72,500 steps ({above[('IS', 70_000)]:.2f} and {above[('IS', 72_500)]:.2f}) and at every one "
+            f"of the {words[len(after)]} evaluations from 77,500 steps on, highest at {after.idxmax():,} steps ({after.max():.2f}) "
+            f"and {after.loc[100_000]:.2f} at 100,000") in text
+    is_curves = d[d["label"] == "IS"].pivot(index="step", columns="seed", values="eval_return")
+    took_off = {k: int(c[c > 30].index.min()) for k, c in is_curves.items() if (c > 30).any()}
+    assert took_off == {2: 92_500, 3: 97_500}
+    assert (f"seeds 2 and 3 first passing a return of 30 at 92,500 and 97,500 steps (peaks {is_curves[2].max():.1f} and "
+            f"{is_curves[3].max():.1f})") in text
     assert f"only at 85,000 and 97,500 steps ({above[('MADDPG', 85_000)]:.2f} and {above[('MADDPG', 97_500)]:.2f})" in text
     assert f"DIAL's at 90,000 and 95,000 steps ({above[('DIAL', 90_000)]:.2f} and {above[('DIAL', 95_000)]:.2f})" in text
     assert f"Comm-OA's at 87,500 and 97,500 steps ({above[('Comm-OA', 87_500)]:.2f} and {above[('Comm-OA', 97_500)]:.2f})" in text
@@ -249,7 +279,11 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert f"final performance per seed {seeds_text}" in text
     assert sorted(per_seed[per_seed > 3 * random * 0.9].index) == [2, 4]  # "seeds 2 and 4 at about three times random"
     is_seeds = report.final_by_seed(d, "PP-N4-v0", "IS")
-    assert is_seeds.min() > random and f"({is_seeds.min():.1f} to {is_seeds.max():.1f})" in text
+    assert is_seeds.min() < random and ("its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in is_seeds.iloc[:-1])
+                                        + f" and {is_seeds.iloc[-1]:.1f}, so its interval is wide") in text
+    stored = short_runs[short_runs["run"] == "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]  # its replicate
+    stored_seeds = report.final_by_seed(stored, "PP-N4-v0", "IS")
+    assert f"had no seed far above random actions there (final performance {stored_seeds.min():.1f} to {stored_seeds.max():.1f})" in text
     fig3_text = (BOOK / "experiments" / "fig3.md").read_text()
     assert f"(final performance {per_seed.loc[2]:.1f} and {per_seed.loc[4]:.1f}" in fig3_text
     assert f"its seed mean ends at {tarmac.loc[100_000]:.2f}" in fig3_text
@@ -274,16 +308,19 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
             f"{h3[32_500]:.2f} at 32,500 and {h3[40_000]:.2f} at 40,000") in text
     h3_late = means.loc["IS (H=3)"].loc[52_500:]  # after 50,000 steps: above random from 65,000 steps on
     assert (h3_late.loc[65_000:] > random).all() and not (h3_late.loc[62_500] > random)
-    assert (f"its mean passed 6.2 at {int((h3_late > random).sum())} of the {len(h3_late)} evaluations after 50,000 steps, every one "
+    assert (f"$H=3$'s mean passed 6.2 at {int((h3_late > random).sum())} of the {len(h3_late)} evaluations after 50,000 steps, every one "
             f"from 65,000 steps on ({h3_late.loc[65_000]:.2f} there, {h3_late.loc[100_000]:.2f} at 100,000)") in text
     h3_finals = report.final_per_seed(d, "PP-N4-v0", "IS (H=3)")
     assert "its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in h3_finals[:-1]) + f" and {h3_finals[-1]:.1f}" in text
     last = d[(d["label"] == "IS (H=3)") & (d["step"] == 100_000)].set_index("seed")["eval_return"]
     assert last.idxmax() == 4 and f"(seed 4 evaluated at {last[4]:.1f} at 100,000 steps)" in text
     h5_best = d[(d["label"] == "IS") & (d["step"] == 100_000)]["eval_return"].max()
-    assert f"(the best seed of $H=5$ evaluated at {h5_best:.1f} at 100,000 steps)" in text
+    stored_best = stored[stored["step"] == 100_000]["eval_return"].max()
+    assert f"its best seed evaluated at {h5_best:.1f} at 100,000 steps, and the stored 100,000-step run's best at {stored_best:.1f}" in text
     fig4_text = (BOOK / "experiments" / "fig4.md").read_text()
-    assert f"seed 4 evaluated at {last[4]:.1f} at 100,000 steps (the best seed of $H=5$ there: {h5_best:.1f})" in fig4_text
+    assert (f"seed 4 evaluated at {last[4]:.1f} at 100,000 steps (the best seed of $H=5$ there: {h5_best:.1f}; the stored "
+            f"100,000-step run's best: {stored_best:.1f})") in fig4_text
+    assert "final performance " + ", ".join(f"{x:.1f}" for x in is_seeds.iloc[:-1]) + f" and {is_seeds.iloc[-1]:.1f})" in fig4_text
     # IS with H=7 and IS without attention
     h7 = above[above.index.get_level_values("label") == "IS (H=7)"]
     assert sorted(h7.index) == [("IS (H=7)", s) for s in (17_500, 22_500, 47_500)]
@@ -471,8 +508,12 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
-    assert pp4.index[pp4["trend"] == "rising"].tolist() == ["IS"] and pp4.loc["IS", "steps"] == 100_000
-    assert f"only IS is rising at 100,000 steps by this rule, {pp4.loc['IS', 'gain']}" in bullet
+    assert pp4.index[pp4["trend"] == "rising"].tolist() == ["IS"] and pp4.loc["IS", "steps"] == 200_000
+    assert (pp4.drop(index="IS")["steps"] == 100_000).all()
+    assert f"only IS is rising by this rule, read at 200,000 steps, the only scheme stored that long there: {pp4.loc['IS', 'gain']}" in bullet
+    stored = short_runs[short_runs["run"] == "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]
+    replicate = trend_table(stored, envs=["PP-N4-v0"]).set_index("scheme").loc["IS"]
+    assert f"(its stored 100,000-step replicate rose {replicate['gain']} over its second half)" in bullet
     assert pp4.loc["ATOC", "steps"] == 100_000 and f"ATOC gained {pp4.loc['ATOC', 'gain']} over its second half" in bullet
     # the CN N=3 bullet: MADDPG hardly moved after 50,000 steps, the four communication baselines kept rising
     cn = t[t["setting"] == "CN-N3-v0"].set_index("scheme")
@@ -685,19 +726,27 @@ def test_the_fig3_cost_tables_job_times_are_the_runs_own_training_wall_times(set
     labels = list(SIX) if names == "all six" else names.split(", ")
     start = 50_000 if "continued from 50,000" in runs else None
 
-    def wall(label):
-        metrics = load_metrics(BOOK / "results" / f"{env}__{FOLDER_SCHEME[label]}__{steps}steps__seeds0-1-2-3-4__short")
-        metrics = metrics[metrics["seed"] == metrics["seed"].min()].set_index("step")["wall_time_s"]
-        assert metrics.index.max() == steps
-        return metrics[steps] - (metrics[start] if start else 0.0)
+    from is_core.shards import shard_seeds
+
+    def walls(label):
+        """The run's training wall time per process: one, or one per seed shard it was merged from."""
+        run = BOOK / "results" / f"{env}__{FOLDER_SCHEME[label]}__{steps}steps__seeds0-1-2-3-4__short"
+        metrics = load_metrics(run)
+        out = []
+        for part in shard_seeds(run):
+            m = metrics[metrics["seed"] == min(part)].set_index("step")["wall_time_s"]
+            assert m.index.max() == steps
+            out.append(m[steps] - (m[start] if start else 0.0))
+        return out
 
     if job.endswith(" h in all"):
-        assert float(job.split()[0]) == round(sum(wall(lab) for lab in labels) / 3600, 1)
+        assert float(job.split()[0]) == round(sum(sum(walls(lab)) for lab in labels) / 3600, 1)
         return
     seconds = [int(s.removesuffix(" s").replace(",", "")) for s in job.split(", ")]
-    assert len(seconds) == len(labels)
-    for label, quoted in zip(labels, seconds):
-        assert 1.0 <= quoted / wall(label) <= 1.025, (label, quoted, wall(label))
+    logged = [w for lab in labels for w in walls(lab)]  # a run merged from shards: one job time per shard
+    assert len(seconds) == len(logged)
+    for quoted, w in zip(seconds, logged):
+        assert 1.0 <= quoted / w <= 1.025, (labels, quoted, w)
 
 
 def test_the_rerun_page_quotes_pp_n4_comm_oa_retrained_with_the_stored_runs_own_commit():
@@ -922,21 +971,29 @@ def test_the_reproduction_page_quotes_the_retrains_that_are_replicates(short_run
 
     pairs = report.retrain_pairs(short_runs)
     rep = pairs[pairs["same_seeds"] == 0]
-    assert sorted(zip(rep["env"], rep["label"])) == sorted(
-        [("PP-N4-v0", lab) for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC", "IS (H=3)")] + [("TJ-N4-v0", lab) for lab in SIX])
-    assert (rep["budget"] == 50_000).all() and (rep["seeds"] == 5).all() and rep["contains_zero"].all()
+    assert sorted(zip(rep["env"], rep["label"], rep["budget"])) == sorted(
+        [("PP-N4-v0", lab, 50_000) for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC", "IS (H=3)", "IS")]
+        + [("PP-N4-v0", "IS", 100_000)] + [("TJ-N4-v0", lab, 50_000) for lab in SIX])
+    assert (rep["seeds"] == 5).all() and rep["contains_zero"].all()
+    is100 = rep[(rep["label"] == "IS") & (rep["env"] == "PP-N4-v0") & (rep["budget"] == 100_000)].iloc[0]
+    rep = rep[rep["budget"] == 50_000]
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert (f"PP $N=4$'s IS at 100,000 steps gives {is100['difference']} ({is100['retrained']} against {is100['stored']}: "
+            "two seeds of the retrain took off") in text
+    n = WORDS[len(rep) + 1]
+    assert f"{n.capitalize()} pairs of stored runs are replicates." in text
+    assert f"All {n} intervals contain zero" in text and f"{n} pairs cannot show the intervals too wide" in text
+    assert f"(all {n} would with probability {0.95 ** (len(rep) + 1):.2f}, were they independent)" in text
     # every other pair repeated all its seeds but PP N=2's DIAL (seeds 0-2)
     rest = pairs[pairs["same_seeds"] > 0]
     assert rest.loc[rest["same_seeds"] < rest["seeds"], ["env", "label", "same_seeds"]].values.tolist() == [["PP-N2-v0", "DIAL", 3]]
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     d = rep.set_index(["env", "label"])["difference"]
-    pp = (", ".join(f"{d[('PP-N4-v0', lab)]} for {lab}" for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC"))
-          + f" and {d[('PP-N4-v0', 'IS (H=3)')]} for IS (H=3)")
+    pp = (", ".join(f"{d[('PP-N4-v0', lab)]} for {lab}" for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC", "IS (H=3)"))
+          + f" and {d[('PP-N4-v0', 'IS')]} for IS")
     tj = ", ".join(f"{d[('TJ-N4-v0', lab)]} for {lab}" for lab in SIX[:-1]) + f" and {d[('TJ-N4-v0', 'IS')]} for IS"
-    n = WORDS[len(rep)]
-    assert f"{n.capitalize()} stored 50,000-step runs were retrained" in text
-    assert f"at 50,000 steps is, on PP $N=4$, {pp}, and on TJ $N=4$ {tj}. All {n} intervals contain zero" in text
-    assert f"(all {n} would with probability {0.95 ** len(rep):.2f})" in text and f"{n} pairs cannot show the intervals too wide" in text
+    assert f"{WORDS[len(rep) - 1].capitalize()} stored 50,000-step runs were retrained from the start to 100,000 steps" in text
+    assert f"at 50,000 steps is, on PP $N=4$, {pp}, and on TJ $N=4$ {tj}; " in text
     ref = reference_returns("TJ-N4-v0")
     shift = -float(d[("TJ-N4-v0", "MADDPG")].split()[0])
     assert f"TJ $N=4$'s MADDPG moved by {shift:.1f}, {shift / (ref['heuristic'] - ref['random']):.0%} of that setting's span" in text
@@ -955,3 +1012,67 @@ def test_the_reproduction_page_quotes_what_tj_n4s_100k_runs_cost_in_all():
         cpu, wall = cpu + last["cpu_time_s"], wall + last["wall_time_s"]
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     assert f"took {cpu / 3600:.1f} CPU hours in all ({wall / 3600:.1f} hours of training wall time) against the dry run's 4.9" in text
+
+
+def test_the_pp_n4_bullet_quotes_is_at_200k_as_its_merged_run_gives_it(short_runs):
+    """reproduction.md's "At 200,000 steps (IS only)" bullet: PP N=4's IS read from its 200,000-step run,
+    merged from two seed shards (each seed's final performance, when it first passed a return of 30, the
+    seed mean at the end, the critics' mean Q, the share of the span to the heuristic, the 150,000-step
+    reading), the only scheme there past 100,000 steps; and the authors' code's last recorded evaluation."""
+    from is_core import parity
+    from is_core.shards import shard_seeds
+    from is_core.train import reference_returns
+
+    run = "PP-N4-v0__is-H5__200000steps__seeds0-1-2-3-4__short"
+    assert shard_seeds(BOOK / "results" / run) == [(0, 1, 2), (3, 4)]
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    g = d[d["label"] == "IS"]
+    assert set(g["run"]) == {run} and g["step"].max() == 200_000
+    assert (d[d["label"] != "IS"].groupby("label")["step"].max() <= 100_000).all()
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    finals = report.final_by_seed(d, "PP-N4-v0", "IS")
+    ref = reference_returns("PP-N4-v0")
+    x = report.final_per_seed(d, "PP-N4-v0", "IS")
+    share = (x.mean() - ref["random"]) / (ref["heuristic"] - ref["random"])
+    assert (f"IS ends at {report.quote(x)}, every seed far above random actions (final performance "
+            + ", ".join(f"{v:.1f}" for v in finals.iloc[:-1]) + f" and {finals.iloc[-1]:.1f}) and the mean about half of the way "
+            f"from random actions to the heuristic ({share:.2f} of that span)") in text
+    assert 0.45 < share < 0.55 and finals.min() > 10 * ref["random"]
+    curves = g.pivot(index="step", columns="seed", values="eval_return")
+    mean = curves.mean(axis=1)
+    first = [s for s in mean.index if (mean.loc[s:] > ref["random"]).all()][0]
+    at150 = report.quote(report.final_per_seed(d[d["step"] <= 150_000], "PP-N4-v0", "IS"))
+    assert (f"its seed mean stayed above 6.2 at every evaluation from {first:,} steps on and ends at {mean.loc[200_000]:.2f} "
+            f"({at150} at 150,000 steps)") in text
+    passed = [int(c[c > 30].index.min()) for _, c in curves.items()]
+    assert ("Its seeds first passed a return of 30 at " + ", ".join(f"{s:,}" for s in passed[:-1])
+            + f" and {passed[-1]:,} steps (seeds 0 to 4), and its critics' mean $Q$ rose to "
+            f"{g[g['step'] == 200_000]['q_mean'].mean():.2f} at 200,000") in text
+    assert min(passed) == 92_500 and max(passed) == 120_000
+    atoc = d[d["label"] == "ATOC"].pivot(index="step", columns="seed", values="eval_return")
+    atoc_first = sorted(int(c[c > 30].index.min()) for _, c in atoc.items() if (c > 30).any())
+    assert f"later than ATOC's three (which first passed 30 at {atoc_first[0]:,}-{atoc_first[-1]:,} steps)" in text
+    authors = parity.load_anchors()
+    last = authors[authors["step"] == authors["step"].max()].iloc[0]
+    assert last["step"] == 100_000 and f"(test return {last['eval_return']:.1f} at 100,000 steps, {{doc}}`authors_code`)" in text
+    assert f"At 200,000 steps IS passes it ({report.quote(x)} against random actions' 6.2, above)" in text
+
+
+def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(short_runs):
+    """The pages read PP N=4's IS from its 200,000-step run and also say what the stored 100,000-step run
+    (its replicate, its own folder, read nowhere else) gave at 50,000 and 100,000 steps, and its interval
+    against Comm-OA at 100,000 steps."""
+    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    stored = d[d["run"] == "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]
+    at50 = report.quote(report.final_per_seed(stored[stored["step"] <= 50_000], "PP-N4-v0", "IS"))
+    at100 = report.quote(report.final_per_seed(stored, "PP-N4-v0", "IS"))
+    comm = report.one_run_per_seed(d[d["label"] == "Comm-OA"])
+    versus = report.quote_difference(report.final_per_seed(stored, "PP-N4-v0", "IS"), report.final_per_seed(comm, "PP-N4-v0", "Comm-OA"))
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert f"the stored run, continued from the 50,000-step one, gave {at50} at 50,000 steps and {at100} at 100,000" in repro
+    assert f"the stored 100,000-step run gave {at50})" in repro  # Fig. 4's bullet
+    assert f"the interval against Comm-OA excluded zero, {versus}, and the others did not" in repro
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert f"replicate of the stored 100,000-step run (which gave {at50} at 50,000 steps and {at100} at 100,000)" in fig3
+    fig4 = " ".join((BOOK / "experiments" / "fig4.md").read_text().split())
+    assert f"that run gave {at50} and {at100})" in fig4
