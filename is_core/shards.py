@@ -38,10 +38,15 @@ def shard_seeds(run_dir: str | Path) -> list[tuple[int, ...]]:
     return [tuple(record["config"]["seeds"])]
 
 
+def _but_seeds(cfg) -> dict:
+    """A config's fields but its seeds: what the shards of one run share."""
+    return {k: v for k, v in cfg.to_dict().items() if k != "seeds"}
+
+
 def _check_same_config(dirs: Sequence[Path], cfgs: Sequence) -> None:
-    ref = {k: v for k, v in cfgs[0].to_dict().items() if k != "seeds"}
+    ref = _but_seeds(cfgs[0])
     for d, c in zip(dirs[1:], cfgs[1:]):
-        mine = {k: v for k, v in c.to_dict().items() if k != "seeds"}
+        mine = _but_seeds(c)
         diff = sorted(k for k in ref if ref[k] != mine.get(k))
         if diff:
             raise ValueError(f"{d.name} is not a shard of the same run as {dirs[0].name}: its config differs in "
@@ -156,9 +161,8 @@ def carried_shard_problems(shard: str | Path, results: str | Path, seeds: Sequen
         problems.append(f"{shard.name}: no weights.pt (its partners will have theirs)")
     if not set(cfg.seeds) < set(seeds):
         problems.append(f"{shard.name}: holds every seed of its run, {tuple(seeds)}: not a shard")
-    same = {k: v for k, v in cfg.to_dict().items() if k != "seeds"}
     for run in find_runs(results) if Path(results).exists() else []:
         other = load_config(run)
-        if set(cfg.seeds) <= set(other.seeds) and {k: v for k, v in other.to_dict().items() if k != "seeds"} == same:
+        if set(cfg.seeds) <= set(other.seeds) and _but_seeds(other) == _but_seeds(cfg):
             problems.append(f"{shard.name}: merged already into {run.name}; git rm -r it")
     return problems
