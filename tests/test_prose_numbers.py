@@ -455,7 +455,7 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
 
 def test_the_fig3_page_lists_the_stored_runs_per_setting_and_budget(short_runs):
     """book/experiments/fig3.md's table "What is stored": per setting, the schemes stored with 5 seeds
-    at 50,000 and at 100,000 steps, as the stored runs give them."""
+    at 50,000, 100,000 and 200,000 steps, as the stored runs give them."""
     from is_core.report import FIG3_ENVS
 
     def cell(labels: set) -> str:
@@ -475,7 +475,7 @@ def test_the_fig3_page_lists_the_stored_runs_per_setting_and_budget(short_runs):
              "CN-N3-v0": "CN $N=3$ (d)", "TJ-N3-v0": "TJ $N=3$ (e)", "TJ-N4-v0": "TJ $N=4$ (f)"}
     for env in FIG3_ENVS:
         e = ends[ends["env"] == env]
-        row = f"| {names[env]} | {cell(set(e[e['end'] >= 50_000]['label']))} | {cell(set(e[e['end'] >= 100_000]['label']))} |"
+        row = "| " + " | ".join([names[env]] + [cell(set(e[e["end"] >= steps]["label"])) for steps in (50_000, 100_000, 200_000)]) + " |"
         assert row in text, f"book/experiments/fig3.md should list {env} as: {row}"
 
 
