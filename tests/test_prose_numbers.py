@@ -25,6 +25,10 @@ PP_N4 = SIX
 PP_N4_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000, 100,000 and 50,000 steps)
 PP_N4_200K = ("IS",)
+#: PP N=4's IS: the stored 100,000-step run, and the 200,000-step run merged from two seed shards that replaced it
+#: (its first 100,000 steps a replicate of the stored run; the pages quote both)
+PP_N4_IS_100K = "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"
+PP_N4_IS_200K = "PP-N4-v0__is-H5__200000steps__seeds0-1-2-3-4__short"
 #: the schemes stored at 100,000 steps on PP N=2 (quoted at 100,000 and at 50,000 steps)
 PP_N2_100K = SIX
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
@@ -213,7 +217,7 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     at50, _ = score_matrices(d4[d4["step"] <= 50_000], SIX, refs, envs=["PP-N4-v0"])
     assert "at 50,000 steps, where neither scheme had learned" in bullet
     # the same view with PP N=4's stored 100,000-step IS run, the replicate its 200,000-step run replaced
-    without = short_runs[short_runs["run"] != "PP-N4-v0__is-H5__200000steps__seeds0-1-2-3-4__short"]
+    without = short_runs[short_runs["run"] != PP_N4_IS_200K]
     iqm0, imp0, _ = aggregate_view(without, SIX, refs)
     r0 = imp0[imp0["baseline"] == "MADDPG"].iloc[0]
     assert iqm0[["iqm", "low", "high"]].round(3).equals(iqm[["iqm", "low", "high"]].round(3))
@@ -281,7 +285,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     is_seeds = report.final_by_seed(d, "PP-N4-v0", "IS")
     assert is_seeds.min() < random and ("its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in is_seeds.iloc[:-1])
                                         + f" and {is_seeds.iloc[-1]:.1f}, so its interval is wide") in text
-    stored = short_runs[short_runs["run"] == "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]  # its replicate
+    stored = short_runs[short_runs["run"] == PP_N4_IS_100K]  # its replicate
     stored_seeds = report.final_by_seed(stored, "PP-N4-v0", "IS")
     assert f"had no seed far above random actions there (final performance {stored_seeds.min():.1f} to {stored_seeds.max():.1f})" in text
     fig3_text = (BOOK / "experiments" / "fig3.md").read_text()
@@ -511,7 +515,7 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert pp4.index[pp4["trend"] == "rising"].tolist() == ["IS"] and pp4.loc["IS", "steps"] == 200_000
     assert (pp4.drop(index="IS")["steps"] == 100_000).all()
     assert f"only IS is rising by this rule, read at 200,000 steps, the only scheme stored that long there: {pp4.loc['IS', 'gain']}" in bullet
-    stored = short_runs[short_runs["run"] == "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]
+    stored = short_runs[short_runs["run"] == PP_N4_IS_100K]
     replicate = trend_table(stored, envs=["PP-N4-v0"]).set_index("scheme").loc["IS"]
     assert f"(its stored 100,000-step replicate rose {replicate['gain']} over its second half)" in bullet
     assert pp4.loc["ATOC", "steps"] == 100_000 and f"ATOC gained {pp4.loc['ATOC', 'gain']} over its second half" in bullet
@@ -1023,7 +1027,7 @@ def test_the_pp_n4_bullet_quotes_is_at_200k_as_its_merged_run_gives_it(short_run
     from is_core.shards import shard_seeds
     from is_core.train import reference_returns
 
-    run = "PP-N4-v0__is-H5__200000steps__seeds0-1-2-3-4__short"
+    run = PP_N4_IS_200K
     assert shard_seeds(BOOK / "results" / run) == [(0, 1, 2), (3, 4)]
     d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
     g = d[d["label"] == "IS"]
@@ -1056,6 +1060,15 @@ def test_the_pp_n4_bullet_quotes_is_at_200k_as_its_merged_run_gives_it(short_run
     last = authors[authors["step"] == authors["step"].max()].iloc[0]
     assert last["step"] == 100_000 and f"(test return {last['eval_return']:.1f} at 100,000 steps, {{doc}}`authors_code`)" in text
     assert f"At 200,000 steps IS passes it ({report.quote(x)} against random actions' 6.2, above)" in text
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert (f"IS {report.quote(x)}, every one of its seeds learned (each first passed a return of 30 between "
+            f"{min(passed):,} and {max(passed):,} steps)") in fig3
+    early = curves.loc[:100_000]
+    took_off = {k: int(c[c > 30].index.min()) for k, c in early.items() if (c > 30).any()}
+    at100 = report.final_by_seed(d[d["step"] <= 100_000], "PP-N4-v0", "IS")
+    assert took_off == {2: 92_500, 3: 97_500} and (
+        f"two of IS's seeds took off before 100,000 steps (seeds 2 and 3 first passed a return of 30 at 92,500 and 97,500 steps; "
+        f"final performance {at100[2]:.1f} and {at100[3]:.1f})") in fig3
 
 
 def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(short_runs):
@@ -1063,7 +1076,7 @@ def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(shor
     (its replicate, its own folder, read nowhere else) gave at 50,000 and 100,000 steps, and its interval
     against Comm-OA at 100,000 steps."""
     d = short_runs[short_runs["env"] == "PP-N4-v0"]
-    stored = d[d["run"] == "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]
+    stored = d[d["run"] == PP_N4_IS_100K]
     at50 = report.quote(report.final_per_seed(stored[stored["step"] <= 50_000], "PP-N4-v0", "IS"))
     at100 = report.quote(report.final_per_seed(stored, "PP-N4-v0", "IS"))
     comm = report.one_run_per_seed(d[d["label"] == "Comm-OA"])
@@ -1076,3 +1089,23 @@ def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(shor
     assert f"replicate of the stored 100,000-step run (which gave {at50} at 50,000 steps and {at100} at 100,000)" in fig3
     fig4 = " ".join((BOOK / "experiments" / "fig4.md").read_text().split())
     assert f"that run gave {at50} and {at100})" in fig4
+
+
+def test_the_rerun_page_quotes_pp_n4_is_shards_as_their_folders_logged_them(short_runs):
+    """book/rerun.md's seed-shards paragraph: PP N=4 IS's 200,000-step shards' job times (from the sweep's
+    log) within 1.000-1.025x of the training wall time each shard logged, and the 100,000-step numbers of
+    the stored run and of the shards' replicate."""
+    from is_core.runs import load_metrics
+    from is_core.shards import shard_seeds
+
+    run = BOOK / "results" / PP_N4_IS_200K
+    metrics = load_metrics(run)
+    walls = [metrics[(metrics["seed"] == min(part)) & (metrics["step"] == 200_000)]["wall_time_s"].iloc[0] for part in shard_seeds(run)]
+    text = " ".join((BOOK / "rerun.md").read_text().split())
+    jobs = (7_415, 5_399)
+    assert all(1.0 <= j / w <= 1.025 for j, w in zip(jobs, walls)), (jobs, walls)
+    assert f"{jobs[0]:,} s and {jobs[1]:,} s against 2.01 h and 1.34 h" in text
+    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    stored = report.quote(report.final_per_seed(d[d["run"] == PP_N4_IS_100K], "PP-N4-v0", "IS"))
+    merged = d[(d["run"] == PP_N4_IS_200K) & (d["step"] <= 100_000)]
+    assert f"whose 5-seed final performance there, {stored}, the shards' {report.quote(report.final_per_seed(merged, 'PP-N4-v0', 'IS'))} replaced" in text
