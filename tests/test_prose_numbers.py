@@ -144,21 +144,32 @@ def short_runs():
     return load_results(BOOK / "results", recipe="short")
 
 
-def quoted_text(df, quantity: tuple) -> str:
-    """The string the prose must contain for ``quantity`` (see :data:`QUOTED`)."""
+def quoted_values(df, quantity: tuple) -> tuple:
+    """The per-seed values behind ``quantity`` (see :data:`QUOTED`): ``(x,)`` for a final performance,
+    ``(a, b)`` for a difference."""
     kind, env, *labels = quantity
     if kind.endswith("@"):  # the same quantity from the evaluations up to a budget
         *labels, steps = labels
         df = report.one_run_per_seed(df)  # each seed's longest run first, then its evaluations up to the budget
-        return quoted_text(df[df["step"] <= steps], (kind[:-1], env, *labels))
+        return quoted_values(df[df["step"] <= steps], (kind[:-1], env, *labels))
     if kind == "final":
         x = report.final_per_seed(df, env, labels[0])
         assert x is not None and len(x) == 5, f"{labels[0]} on {env}: not stored with 5 seeds"
-        return report.quote(x)
+        return (x,)
     pair = report.final_pair if kind == "diff" else report.early_pair  # at the steps both reached
     a, b, _ = pair(df, env, *labels)
     assert a is not None and b is not None, f"{labels} on {env}: not stored"
-    return report.quote_difference(a, b)
+    return (a, b)
+
+
+def as_quote(values: tuple) -> str:
+    """:func:`quoted_values` as the prose quotes them."""
+    return report.quote(*values) if len(values) == 1 else report.quote_difference(*values)
+
+
+def quoted_text(df, quantity: tuple) -> str:
+    """The string the prose must contain for ``quantity`` (see :data:`QUOTED`)."""
+    return as_quote(quoted_values(df, quantity))
 
 
 def test_the_quote_format_is_the_books():
@@ -173,6 +184,37 @@ def test_every_number_the_page_quotes_is_the_stored_runs(page, short_runs):
     text = (BOOK / page).read_text()
     wrong = [f"{q}: the runs give {s!r}" for q in QUOTED[page] if (s := quoted_text(short_runs, q)) not in text]
     assert not wrong, f"book/{page} quotes numbers the stored runs do not give:\n" + "\n".join(wrong)
+
+
+def quoted_fewer_times_than_alike_quantities(text: str, quotes: list[tuple[str, tuple]]) -> list[str]:
+    """Each quote is looked for anywhere on its page, so two different quantities whose quotes are the same
+    string would pass with one quoted and the other misquoted. ``quotes`` holds (quote, per-seed values) per
+    quantity; this lists each string the page holds fewer times than the different quantities that give it
+    (quantities with the same per-seed values are one quantity)."""
+    alike: dict[str, set] = {}
+    for s, values in quotes:
+        alike.setdefault(s, set()).add(tuple(tuple(round(float(v), 9) for v in x) for x in values))
+    return [f"{s!r}: {len(v)} quantities, {text.count(s)} on the page" for s, v in alike.items() if text.count(s) < len(v)]
+
+
+def test_a_string_two_quantities_share_must_be_quoted_for_each():
+    # round 2's misquote: H=3 and H=5 minus H=7 over the first half both gave -0.1 [-1.0, 0.7]; the page
+    # quoted one right and the other as -0.1 [-1.2, 0.9], and the anywhere-on-the-page check passed
+    h3, h5, h7 = (1.0, 2.0, 3.0), (1.5, 2.5, 3.5), (1.1, 2.1, 3.1)
+    quotes = [("-0.1 [-1.0, 0.7]", (h3, h7)), ("-0.1 [-1.0, 0.7]", (h5, h7))]
+    misquoted = "H=3 and H=5 minus H=7: -0.1 [-1.2, 0.9] and -0.1 [-1.0, 0.7]"
+    assert quoted_fewer_times_than_alike_quantities(misquoted, quotes) == ["'-0.1 [-1.0, 0.7]': 2 quantities, 1 on the page"]
+    assert quoted_fewer_times_than_alike_quantities("-0.1 [-1.0, 0.7] and -0.1 [-1.0, 0.7]", quotes) == []
+    # the same quantity asked for twice (say, at 100,000 steps and as the run's final) is one quantity
+    assert quoted_fewer_times_than_alike_quantities("-0.1 [-1.0, 0.7]", [quotes[0], quotes[0]]) == []
+
+
+@pytest.mark.parametrize("page", sorted(QUOTED))
+def test_quantities_that_quote_alike_are_each_quoted(page, short_runs):
+    text = (BOOK / page).read_text()
+    quotes = [(as_quote(v), v) for v in (quoted_values(short_runs, q) for q in QUOTED[page])]
+    short = quoted_fewer_times_than_alike_quantities(text, quotes)
+    assert not short, f"book/{page} quotes a string fewer times than the quantities that give it:\n" + "\n".join(short)
 
 
 def test_the_reproduction_page_quotes_table1s_weights_as_the_stored_is_runs_give_them(short_runs):
