@@ -24,11 +24,16 @@ SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 PP_N4 = SIX
 PP_N4_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000, 100,000 and 50,000 steps)
-PP_N4_200K = ("IS",)
+PP_N4_200K = ("MADDPG", "IS")
 #: PP N=4's IS: the stored 100,000-step run, and the 200,000-step run merged from two seed shards that replaced it
 #: (its first 100,000 steps a replicate of the stored run; the pages quote both)
 PP_N4_IS_100K = "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"
 PP_N4_IS_200K = "PP-N4-v0__is-H5__200000steps__seeds0-1-2-3-4__short"
+#: and PP N=4's MADDPG: the stored 100,000-step run (continued from the 50,000-step one) and the 200,000-step run,
+#: its five seeds stacked, trained from the start, that replaced both (a replicate; the pages quote the stored runs too)
+PP_N4_MADDPG_50K = "PP-N4-v0__maddpg__50000steps__seeds0-1-2-3-4__short"
+PP_N4_MADDPG_100K = "PP-N4-v0__maddpg__100000steps__seeds0-1-2-3-4__short"
+PP_N4_MADDPG_200K = "PP-N4-v0__maddpg__200000steps__seeds0-1-2-3-4__short"
 #: the schemes stored at 100,000 steps on PP N=2 (quoted at 100,000 and at 50,000 steps)
 PP_N2_100K = SIX
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
@@ -36,7 +41,8 @@ CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
 TJ_N3_100K = SIX
 #: and on TJ N=4 (quoted at 100,000 steps, the panel at 50,000)
-WORDS = {n: w for n, w in enumerate("zero one two three four five six seven eight nine ten eleven twelve thirteen".split())}
+WORDS = {n: w for n, w in enumerate("zero one two three four five six seven eight nine ten eleven twelve thirteen fourteen fifteen sixteen "
+                                      "seventeen eighteen".split())}
 TJ_N4_100K = SIX
 
 #: page -> quantities its prose quotes: ("final", env, label), ("diff", env, a, b) for a minus b,
@@ -80,13 +86,15 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff", "TJ-N4-v0", "IS", b) for b in SIX if b != "IS"]
         + [("diff", "TJ-N4-v0", a, "MADDPG") for a in SIX if a not in ("IS", "MADDPG")]
         + [("final", "PP-N4-v0", lab) if lab not in PP_N4_200K else ("final@", "PP-N4-v0", lab, 100_000) for lab in PP_N4] + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
-        + [("diff", "PP-N4-v0", a, "MADDPG") for a in PP_N4 if a != "MADDPG"]
+        + [("diff", "PP-N4-v0", a, "MADDPG") for a in PP_N4 if a != "MADDPG"] + [("diff@", "PP-N4-v0", "IS", "MADDPG", 100_000)]
         + [("diff", "PP-N4-v0", "IS", b) for b in PP_N4 if b not in ("IS", "MADDPG")]
         + [("final", "PP-N4-v0", "IS (H=3)"), ("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", "IS (H=3)", 50_000), ("diff@", "PP-N4-v0", "IS (H=3)", "MADDPG", 50_000),
            ("diff@", "PP-N4-v0", "IS (H=3)", "IS", 50_000)]
         + [("final", "PP-N4-v0", "IS (no attention)"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
+        + [("final@", "PP-N4-v0", "IS (no attention)", 50_000), ("diff@", "PP-N4-v0", "IS", "IS (no attention)", 50_000),
+           ("diff@", "PP-N4-v0", "IS (no attention)", "MADDPG", 50_000)]
         + [("final", "PP-N4-v0", "IS (H=7)"), ("diff", "PP-N4-v0", "IS (H=7)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS (H=7)")]
         + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K] + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
         + [("diff@", "PP-N4-v0", "TarMAC", "MADDPG", 50_000), ("diff@", "PP-N4-v0", "ATOC", "MADDPG", 50_000)]
@@ -99,7 +107,8 @@ QUOTED: dict[str, list[tuple]] = {
                             + [("final", "PP-N4-v0", lab) if lab not in PP_N4_200K else ("final@", "PP-N4-v0", lab, 100_000)
                                for lab in PP_N4]
                             + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
-                            + [("diff", "PP-N4-v0", "IS", "MADDPG")]
+                            + [("diff", "PP-N4-v0", "IS", "MADDPG"), ("diff@", "PP-N4-v0", "IS", "MADDPG", 100_000)]
+                            + [("diff", "PP-N4-v0", "ATOC", "MADDPG")]
                             + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K]
                             + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
                             + [("diff", e, "IS", "MADDPG") for e in ("CN-N3-v0", "TJ-N3-v0", "TJ-N4-v0")]
@@ -118,13 +127,15 @@ QUOTED: dict[str, list[tuple]] = {
            ("diff", "TJ-N3-v0", "IS (no attention)", "MADDPG"), ("early", "TJ-N3-v0", "IS (no attention)", "MADDPG")]
         + [("final@", "TJ-N3-v0", "IS (no attention)", 50_000), ("diff@", "TJ-N3-v0", "IS", "IS (no attention)", 50_000),
            ("diff@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000), ("early@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000)]
-        + [("final", "PP-N4-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS (H=7)", "IS (no attention)")]
-        + [("final@", "PP-N4-v0", "IS", 100_000)] + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
+        + [("final", "PP-N4-v0", lab) for lab in ("IS (H=3)", "IS (H=7)", "IS (no attention)")]
+        + [("final@", "PP-N4-v0", lab, 100_000) for lab in PP_N4_200K] + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
+        + [("diff@", "PP-N4-v0", "IS", "MADDPG", 100_000)]
         + [("diff", "PP-N4-v0", "IS (H=7)", "MADDPG")] + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff", "PP-N4-v0", "IS", "MADDPG")]
         + [("final@", "PP-N4-v0", "IS (H=3)", 50_000), ("diff@", "PP-N4-v0", "IS (H=3)", "MADDPG", 50_000)]
         + [("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
+        + [("final@", "PP-N4-v0", "IS (no attention)", 50_000)]
     ),
     "experiments/fig5.md": [("final", "PP-N3-v0", "IS")],
     "experiments/fig6.md": (
@@ -194,7 +205,8 @@ def quoted_fewer_times_than_alike_quantities(text: str, quotes: list[tuple[str, 
     alike: dict[str, set] = {}
     for s, values in quotes:
         alike.setdefault(s, set()).add(tuple(tuple(round(float(v), 9) for v in x) for x in values))
-    return [f"{s!r}: {len(v)} quantities, {text.count(s)} on the page" for s, v in alike.items() if text.count(s) < len(v)]
+    # a string no quantity shares is the other test's (test_every_number_the_page_quotes_is_the_stored_runs)
+    return [f"{s!r}: {len(v)} quantities, {text.count(s)} on the page" for s, v in alike.items() if 1 < len(v) > text.count(s)]
 
 
 def test_a_string_two_quantities_share_must_be_quoted_for_each():
@@ -258,17 +270,22 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     d4 = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
     at50, _ = score_matrices(d4[d4["step"] <= 50_000], SIX, refs, envs=["PP-N4-v0"])
     assert "at 50,000 steps, where neither scheme had learned" in bullet
-    # the same view with PP N=4's stored 100,000-step IS run, the replicate its 200,000-step run replaced
-    without = short_runs[short_runs["run"] != PP_N4_IS_200K]
-    iqm0, imp0, _ = aggregate_view(without, SIX, refs)
-    r0 = imp0[imp0["baseline"] == "MADDPG"].iloc[0]
-    assert iqm0[["iqm", "low", "high"]].round(3).equals(iqm[["iqm", "low", "high"]].round(3))
-    assert f"the probability over MADDPG was {r0.probability:.2f} [{r0.low:.2f}, {r0.high:.2f}] and the IQMs the same" in bullet
-    s0, e0 = score_matrices(without, SIX, refs)
-    p0 = probability_of_improvement(s0["IS"][:, [e0.index("PP-N4-v0")]], s0["MADDPG"][:, [e0.index("PP-N4-v0")]])
-    assert f"none of whose seeds had taken off, {p0:.0%}; so" in bullet
-    over = imp[imp["baseline"] == "MADDPG"].iloc[0]
-    assert f"only the interval over MADDPG excludes 0.5, by {over.low - 0.5:.2f})" in bullet
+    # the same view with PP N=4's stored 100,000-step MADDPG run (then IS's too), the replicates the 200,000-step runs replaced
+    def without(*runs):
+        d = short_runs[~short_runs["run"].isin(runs)]
+        iqm0, imp0, _ = aggregate_view(d, SIX, refs)
+        assert iqm0[["iqm", "low", "high"]].round(3).equals(iqm[["iqm", "low", "high"]].round(3))  # "the IQMs the same each time"
+        r0 = imp0[imp0["baseline"] == "MADDPG"].iloc[0]
+        s0, e0 = score_matrices(d, SIX, refs)
+        return r0, probability_of_improvement(s0["IS"][:, [e0.index("PP-N4-v0")]], s0["MADDPG"][:, [e0.index("PP-N4-v0")]])
+
+    (m0, pm), (b0, pb) = without(PP_N4_MADDPG_200K), without(PP_N4_MADDPG_200K, PP_N4_IS_200K)
+    assert m0.low > 0.5 and b0.low > 0.5
+    assert (f"the probability over MADDPG was {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], an interval above 0.5, and with both "
+            f"stored replicates {b0.probability:.2f} [{b0.low:.2f}, {b0.high:.2f}], the IQMs the same each time") in bullet
+    assert f"{pm:.0%} with MADDPG's stored replicate)" in bullet
+    assert f"none of whose seeds had taken off, {pb:.0%}; so" in bullet
+    assert "none of the five intervals excludes 0.5)" in bullet
     assert f"it was {probability_of_improvement(at50['IS'], at50['MADDPG']):.0%}, and with the stored replicate" in bullet
 
 
@@ -302,7 +319,8 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     finals = report.final_per_seed(d, "PP-N4-v0", "ATOC")
     assert "its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in finals[:-1]) + f" and {finals[-1]:.1f}" in text
     late = {lab: sorted(s for (l, s) in fig3.index if l == lab and s > 50_000) for lab in PP_N4_100K}
-    assert late["MADDPG"] == [85_000, 97_500] and late["DIAL"] == [90_000, 95_000] and late["Comm-OA"] == [87_500, 97_500]
+    assert late["MADDPG"] == [77_500, 80_000, 95_000, 97_500, 100_000]
+    assert late["DIAL"] == [90_000, 95_000] and late["Comm-OA"] == [87_500, 97_500]
     assert late["IS"] == [70_000, 72_500] + list(range(77_500, 100_001, 2_500))
     after = means.loc["IS"].loc[77_500:]
     assert (f"passed 6.2 at 70,000 and 72,500 steps ({above[('IS', 70_000)]:.2f} and {above[('IS', 72_500)]:.2f}) and at every one "
@@ -313,7 +331,20 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert took_off == {2: 92_500, 3: 97_500}
     assert (f"seeds 2 and 3 first passing a return of 30 at 92,500 and 97,500 steps (peaks {is_curves[2].max():.1f} and "
             f"{is_curves[3].max():.1f})") in text
-    assert f"only at 85,000 and 97,500 steps ({above[('MADDPG', 85_000)]:.2f} and {above[('MADDPG', 97_500)]:.2f})" in text
+    m = above.loc["MADDPG"]
+    assert (f"MADDPG's passed 6.2 at 77,500, 80,000 and 95,000 steps ({m[77_500]:.2f}, {m[80_000]:.2f} and {m[95_000]:.2f}) and "
+            f"at its last two evaluations, 97,500 and 100,000 steps ({m[97_500]:.2f} and {m[100_000]:.2f})") in text
+    maddpg_curves = d[d["label"] == "MADDPG"].pivot(index="step", columns="seed", values="eval_return")
+    assert {k: int(c[c > 30].index.min()) for k, c in maddpg_curves.items() if (c > 30).any()} == {4: 97_500}
+    assert f"where its seed 4 took off (first passing a return of 30 at 97,500 steps, evaluated at {maddpg_curves.loc[100_000, 4]:.1f} at 100,000)" in text
+    maddpg_seeds = report.final_per_seed(d, "PP-N4-v0", "MADDPG")
+    assert ("its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in maddpg_seeds[:-1])
+            + f" and {maddpg_seeds[-1]:.1f}, so its interval is wide and reaches below random actions") in text
+    # MADDPG's stored 100,000-step run, the replicate its 200,000-step run replaced
+    old = short_runs[short_runs["run"] == PP_N4_MADDPG_100K].groupby("step")["eval_return"].mean().loc[52_500:]
+    assert list(old[old > random].index) == [85_000, 97_500]
+    assert f"passed 6.2 only at 85,000 and 97,500 steps, {old[85_000]:.2f} and {old[97_500]:.2f}, with no seed far above random actions" in text
+    assert short_runs[short_runs["run"] == PP_N4_MADDPG_100K]["eval_return"].max() < 30
     assert f"DIAL's at 90,000 and 95,000 steps ({above[('DIAL', 90_000)]:.2f} and {above[('DIAL', 95_000)]:.2f})" in text
     assert f"Comm-OA's at 87,500 and 97,500 steps ({above[('Comm-OA', 87_500)]:.2f} and {above[('Comm-OA', 97_500)]:.2f})" in text
     # TarMAC after 50,000 steps: how many evaluations passed random, its last two, and its seeds' final performance
@@ -371,9 +402,24 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     h7 = above[above.index.get_level_values("label") == "IS (H=7)"]
     assert sorted(h7.index) == [("IS (H=7)", s) for s in (17_500, 22_500, 47_500)]
     assert f"{h7.iloc[0]:.2f} at 17,500, {h7.iloc[1]:.2f} at 22,500 and {h7.iloc[2]:.2f} at 47,500" in text
-    na = above[above.index.get_level_values("label") == "IS (no attention)"]
-    assert sorted(na.index) == [("IS (no attention)", s) for s in (12_500, 17_500, 50_000)]
-    assert f"{na.iloc[0]:.2f} at 12,500, {na.iloc[1]:.2f} at 17,500 and {na.iloc[2]:.2f} at 50,000" in text
+    na = above[above.index.get_level_values("label") == "IS (no attention)"].droplevel("label")
+    assert list(na.loc[:50_000].index) == [22_500, 30_000, 50_000]
+    assert f"{na[22_500]:.2f} at 22,500, {na[30_000]:.2f} at 30,000 and {na[50_000]:.2f} at 50,000" in text
+    na_late = means.loc["IS (no attention)"].loc[52_500:]  # after 50,000 steps: above random from 67,500 steps on
+    assert (na_late.loc[67_500:] > random).all() and not (na_late.loc[65_000] > random)
+    assert (f"IS without attention's mean passed 6.2 at {int((na_late > random).sum())} of the {len(na_late)} evaluations after "
+            f"50,000 steps, every one from 67,500 steps on ({na_late.loc[67_500]:.2f} there, {na_late.loc[100_000]:.2f} at 100,000)") in text
+    na_curves = d[d["label"] == "IS (no attention)"].pivot(index="step", columns="seed", values="eval_return")
+    assert {k: int(c[c > 30].index.min()) for k, c in na_curves.items() if (c > 30).any()} == {1: 80_000, 3: 92_500}
+    na_finals = report.final_per_seed(d, "PP-N4-v0", "IS (no attention)")
+    na_text = ", ".join(f"{x:.1f}" for x in na_finals[:-1]) + f" and {na_finals[-1]:.1f}"
+    assert f"its seeds 1 and 3 first passing a return of 30 at 80,000 and 92,500 steps, and its seeds end at a final performance of {na_text}" in text
+    assert f"IS without attention's seeds 1 and 3 at 80,000 and 92,500 steps (final performance {na_text})" in fig4_text
+    # its stored 50,000-step run, the replicate of its first 50,000 steps
+    old_na = short_runs[short_runs["run"] == "PP-N4-v0__is-H5-noatt__50000steps__seeds0-1-2-3-4__short"]
+    old_means = old_na.groupby("step")["eval_return"].mean()
+    assert list(old_means[old_means > random].index) == [12_500, 17_500, 50_000]
+    assert "where the stored 50,000-step run's passed it at 12,500, 17,500 and 50,000 steps" in text
 
 
 def stored_and_retrained(short_runs, env: str, label: str):
@@ -400,6 +446,28 @@ def test_fig4s_pp_n4_prose_quotes_the_stored_50k_run_its_sharded_run_replaces(sh
     assert shard_seeds(BOOK / "results" / merged["run"].iloc[0]) == [(0, 1, 2), (3, 4)]
 
 
+def test_fig4s_pp_n4_prose_quotes_the_stored_50k_no_attention_run_its_sharded_run_replaces(short_runs):
+    """PP N=4's IS without attention at 100,000 steps was trained from the start as seed shards (a replicate);
+    the pages read its seeds from it and also quote what the stored 50,000-step run gave, alone and against
+    IS and the stored MADDPG run (whose first 50,000 steps its stored 100,000-step run kept)."""
+    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    old = report.final_per_seed(d[d["run"] == "PP-N4-v0__is-H5-noatt__50000steps__seeds0-1-2-3-4__short"], "PP-N4-v0", "IS (no attention)")
+    longest = report.one_run_per_seed(d[d["label"] == "IS"])  # each seed's longest run, then its first 50,000 steps
+    is_ = report.final_per_seed(longest[longest["step"] <= 50_000], "PP-N4-v0", "IS")
+    maddpg = report.final_per_seed(d[d["run"] == PP_N4_MADDPG_50K], "PP-N4-v0", "MADDPG")
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    fig4 = " ".join((BOOK / "experiments" / "fig4.md").read_text().split())
+    assert f"whose first 50,000 steps are a replicate of the stored 50,000-step run: that run gave {report.quote(old)})" in repro
+    assert f"the stored 50,000-step run gave {report.quote(old)})" in fig4
+    assert f"{report.quote_difference(is_, old)} with the stored 50,000-step run of IS without attention" in repro
+    versus = report.quote_difference(old, maddpg)
+    assert f"{versus} between the stored runs, an interval that excludes zero" in repro
+    assert f"rather than beside it ({versus}, an interval that excludes zero)" in fig4
+    from is_core.shards import shard_seeds
+
+    assert sorted(shard_seeds(BOOK / "results" / "PP-N4-v0__is-H5-noatt__100000steps__seeds0-1-2-3-4__short")) == [(0, 1, 2), (3, 4)]
+
+
 def test_fig4s_job_times_are_the_logged_ones():
     """book/experiments/fig4.md: the 100,000-step runs of 2026-12-22 as their folders logged them (wall and
     CPU seconds at the last step; the job time, from the sweep's log, within 2.5% above the logged wall
@@ -419,6 +487,13 @@ def test_fig4s_job_times_are_the_logged_ones():
     cpu = m[m["step"] == 100_000].set_index("seed")["cpu_time_s"]
     assert cpu[0] == cpu[1] == cpu[2] and cpu[3] == cpu[4]  # one process per shard
     assert f"({round(cpu[0]):,} s and {round(cpu[3]):,} s of CPU time) against the dry run's 0.73 h and 0.49 h" in text
+    # PP N=4's IS without attention at 100,000 steps: seeds 3-4 (2026-12-23), then seeds 0-2 (2026-12-24), as the merged run logged them
+    m = load_metrics(BOOK / "results" / "PP-N4-v0__is-H5-noatt__100000steps__seeds0-1-2-3-4__short")
+    last = m[m["step"] == 100_000].set_index("seed")
+    assert 1.0 <= 2_320 / last.loc[3, "wall_time_s"] <= 1.025 and 1.0 <= 3_238 / last.loc[0, "wall_time_s"] <= 1.025
+    assert (f"2,320 s and 3,238 s ({round(last.loc[3, 'cpu_time_s']):,} s and {round(last.loc[0, 'cpu_time_s']):,} s of CPU time) "
+            "against 0.73 h and 1.06 h") in text
+    assert "2,320 s and 3,238 s against the dry run's 0.73 h and 1.06 h" in " ".join((BOOK / "rerun.md").read_text().split())
     # Table 1's partially observable run, trained the same day (book/experiments/table1.md)
     po = load_metrics(BOOK / "results" / "PP-N3-PO-v0__is-H5__100000steps__seeds0-1-2-3-4__short")
     last = po[(po["step"] == 100_000) & (po["seed"] == 0)].iloc[0]
@@ -724,11 +799,10 @@ def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_run
 
     _, imp, _ = aggregate_view(short_runs, SIX, {e: reference_returns(e) for e in short_runs["env"].unique()})
     r = imp[imp["baseline"] == "MADDPG"].iloc[0]
-    assert 0.5 < r.low, "the bullet says the interval over MADDPG lies above 0.5"
-    assert (f"across settings IS is ahead of MADDPG by this measure ({r.probability:.2f} "
+    assert r.low < 0.5 < r.high, "the bullet says the interval over MADDPG contains 0.5"
+    assert (f"across settings IS is not told apart from MADDPG by this measure ({r.probability:.2f} "
             f"[{r.low:.2f}, {r.high:.2f}])") in text
-    others = imp[imp["baseline"] != "MADDPG"]
-    assert ((others["low"] < 0.5) & (0.5 < others["high"])).all() and "of the five, only the interval over MADDPG excludes 0.5" in text
+    assert ((imp["low"] < 0.5) & (0.5 < imp["high"])).all() and "none of the five intervals excludes 0.5" in text
     # TJ N=3's share, which the bullet quotes, and the trend gains it compares
     from is_core.aggregate import probability_of_improvement, score_matrices
     from is_core.report import trend_table
@@ -1017,28 +1091,30 @@ def test_the_reproduction_page_quotes_the_retrains_that_are_replicates(short_run
 
     pairs = report.retrain_pairs(short_runs)
     rep = pairs[pairs["same_seeds"] == 0]
+    pp4 = ("DIAL", "TarMAC", "Comm-OA", "ATOC", "IS (H=3)", "IS (no attention)", "IS", "MADDPG")
     assert sorted(zip(rep["env"], rep["label"], rep["budget"])) == sorted(
-        [("PP-N4-v0", lab, 50_000) for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC", "IS (H=3)", "IS")]
-        + [("PP-N4-v0", "IS", 100_000)] + [("TJ-N4-v0", lab, 50_000) for lab in SIX])
+        [("PP-N4-v0", lab, 50_000) for lab in pp4] + [("PP-N4-v0", lab, 100_000) for lab in ("IS", "MADDPG")]
+        + [("TJ-N4-v0", lab, 50_000) for lab in SIX])
     assert (rep["seeds"] == 5).all() and rep["contains_zero"].all()
-    is100 = rep[(rep["label"] == "IS") & (rep["env"] == "PP-N4-v0") & (rep["budget"] == 100_000)].iloc[0]
+    n = WORDS[len(rep)]
+    at100 = rep[rep["budget"] == 100_000].set_index("label")
     rep = rep[rep["budget"] == 50_000]
     text = " ".join((BOOK / "reproduction.md").read_text().split())
-    assert (f"PP $N=4$'s IS at 100,000 steps gives {is100['difference']} ({is100['retrained']} against {is100['stored']}: "
-            "two seeds of the retrain took off") in text
-    n = WORDS[len(rep) + 1]
+    is100, m100 = at100.loc["IS"], at100.loc["MADDPG"]
+    assert (f"at 100,000 steps PP $N=4$'s IS gives {is100['difference']} ({is100['retrained']} against {is100['stored']}: "
+            f"two seeds of the retrain took off before 100,000 steps, none of the stored run's) and its MADDPG {m100['difference']} "
+            f"({m100['retrained']} against {m100['stored']}: one seed of the retrain took off at 97,500 steps") in text
     assert f"{n.capitalize()} pairs of stored runs are replicates." in text
     assert f"All {n} intervals contain zero" in text and f"{n} pairs cannot show the intervals too wide" in text
-    assert f"(all {n} would with probability {0.95 ** (len(rep) + 1):.2f}, were they independent)" in text
+    assert f"(all {n} would with probability {0.95 ** (len(rep) + len(at100)):.2f}, were they independent)" in text
     # every other pair repeated all its seeds but PP N=2's DIAL (seeds 0-2)
     rest = pairs[pairs["same_seeds"] > 0]
     assert rest.loc[rest["same_seeds"] < rest["seeds"], ["env", "label", "same_seeds"]].values.tolist() == [["PP-N2-v0", "DIAL", 3]]
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     d = rep.set_index(["env", "label"])["difference"]
-    pp = (", ".join(f"{d[('PP-N4-v0', lab)]} for {lab}" for lab in ("DIAL", "TarMAC", "Comm-OA", "ATOC", "IS (H=3)"))
-          + f" and {d[('PP-N4-v0', 'IS')]} for IS")
+    pp = (", ".join(f"{d[('PP-N4-v0', lab)]} for {lab}" for lab in pp4[:-1]) + f" and {d[('PP-N4-v0', 'MADDPG')]} for MADDPG")
     tj = ", ".join(f"{d[('TJ-N4-v0', lab)]} for {lab}" for lab in SIX[:-1]) + f" and {d[('TJ-N4-v0', 'IS')]} for IS"
-    assert f"{WORDS[len(rep) - 1].capitalize()} stored 50,000-step runs were retrained from the start to 100,000 steps" in text
+    assert f"{WORDS[len(rep) - 2].capitalize()} stored 50,000-step runs were retrained from the start to 100,000 steps" in text
     assert f"at 50,000 steps is, on PP $N=4$, {pp}, and on TJ $N=4$ {tj}; " in text
     ref = reference_returns("TJ-N4-v0")
     shift = -float(d[("TJ-N4-v0", "MADDPG")].split()[0])
@@ -1128,9 +1204,36 @@ def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(shor
     assert f"the stored 100,000-step run gave {at50})" in repro  # Fig. 4's bullet
     assert f"the interval against Comm-OA excluded zero, {versus}, and the others did not" in repro
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
-    assert f"replicate of the stored 100,000-step run (which gave {at50} at 50,000 steps and {at100} at 100,000)" in fig3
+    assert f"IS's {at50} and {at100})" in fig3
     fig4 = " ".join((BOOK / "experiments" / "fig4.md").read_text().split())
     assert f"that run gave {at50} and {at100})" in fig4
+
+
+def test_the_pages_quote_pp_n4_maddpgs_stored_100k_run_beside_its_200k_replicate(short_runs):
+    """The pages read PP N=4's MADDPG from its 200,000-step run and also say what the stored 100,000-step run
+    (its replicate, continued from the stored 50,000-step one) gave at 50,000 and 100,000 steps, and claim 1's
+    and claim 5's differences against it at 100,000 steps, the verdicts that replicate turned."""
+    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    from is_core.experiments import longest_run
+
+    assert longest_run(d, "MADDPG").loc["PP-N4-v0"] == PP_N4_MADDPG_200K
+    stored = d[d["run"] == PP_N4_MADDPG_100K]
+    first = d[(d["run"] == PP_N4_MADDPG_50K)].set_index(["seed", "step"])["eval_return"]
+    assert (stored[stored["step"] <= 50_000].set_index(["seed", "step"])["eval_return"] == first).all()  # continued, so the same
+    at50 = report.quote(report.final_per_seed(stored[stored["step"] <= 50_000], "PP-N4-v0", "MADDPG"))
+    at100 = report.quote(report.final_per_seed(stored, "PP-N4-v0", "MADDPG"))
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert f"the stored run, continued from the 50,000-step one, gave {at50} at 50,000 steps and {at100} at 100,000. IS's seeds" in repro
+    longest = report.one_run_per_seed(d)
+    longest = longest[longest["step"] <= 100_000]
+    stored_final = report.final_per_seed(stored, "PP-N4-v0", "MADDPG")
+    versus = [report.quote_difference(report.final_per_seed(longest, "PP-N4-v0", lab), stored_final) for lab in ("Comm-OA", "DIAL", "TarMAC")]
+    assert (f"With the stored 100,000-step run of MADDPG, its replicate, the three were {versus[0]}, {versus[1]} and {versus[2]}, "
+            "inside the margin") in repro
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert f"(MADDPG's gave {at50} at 50,000 steps and {at100} at 100,000, IS's" in fig3
+    fig4 = " ".join((BOOK / "experiments" / "fig4.md").read_text().split())
+    assert f"a replicate of the stored runs, which gave {at50} and {at100})" in fig4
 
 
 def test_the_rerun_page_quotes_pp_n4_is_shards_as_their_folders_logged_them(short_runs):
@@ -1151,3 +1254,28 @@ def test_the_rerun_page_quotes_pp_n4_is_shards_as_their_folders_logged_them(shor
     stored = report.quote(report.final_per_seed(d[d["run"] == PP_N4_IS_100K], "PP-N4-v0", "IS"))
     merged = d[(d["run"] == PP_N4_IS_200K) & (d["step"] <= 100_000)]
     assert f"whose 5-seed final performance there, {stored}, the shards' {report.quote(report.final_per_seed(merged, 'PP-N4-v0', 'IS'))} replaced" in text
+
+
+def test_the_rerun_page_quotes_where_pp_n4_maddpgs_retrain_parts_from_its_stored_run(short_runs):
+    """book/rerun.md: PP N=4's MADDPG retrained from the start to 200,000 steps logs the stored 100,000-step run's
+    numbers up to the warm-up's end, and parts at the first gradient steps (seed 1's critic loss at 10,000 steps)."""
+    from is_core.runs import load_metrics
+
+    new = load_metrics(BOOK / "results" / PP_N4_MADDPG_200K).set_index(["seed", "step"])
+    old = load_metrics(BOOK / "results" / PP_N4_MADDPG_100K).set_index(["seed", "step"])
+    warm = [k for k in old.index if k[1] < 10_000]
+    cols = ["eval_return", "train_return", "pre_tanh_abs"]
+    assert (new.loc[warm, cols].to_numpy() == old.loc[warm, cols].to_numpy()).all()
+    a, b = new.loc[(1, 10_000), "critic_loss"], old.loc[(1, 10_000), "critic_loss"]
+    assert a != b and (new.loc[(0, 10_000), "critic_loss"] == old.loc[(0, 10_000), "critic_loss"])
+    text = " ".join((BOOK / "rerun.md").read_text().split())
+    assert f"seed 1's critic loss reads {a:.6f} against the stored {b:.6f}" in text
+    import json
+
+    machine = json.loads((BOOK / "results" / PP_N4_MADDPG_200K / "config.json").read_text())["machine"]
+    assert machine["cpu_capability"] == "AVX2" and "whose torch kernels run AVX2" in text
+    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    q = [report.quote(report.final_per_seed(d[(d["run"] == r) & (d["step"] <= 100_000)], "PP-N4-v0", "MADDPG"))
+         for r in (PP_N4_MADDPG_200K, PP_N4_MADDPG_100K)]
+    assert f"(final performance {q[0]} retrained against {q[1]} stored" in text
+
