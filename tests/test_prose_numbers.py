@@ -393,7 +393,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert last.idxmax() == 4 and f"(seed 4 evaluated at {last[4]:.1f} at 100,000 steps)" in text
     h5_best = d[(d["label"] == "IS") & (d["step"] == 100_000)]["eval_return"].max()
     stored_best = stored[stored["step"] == 100_000]["eval_return"].max()
-    assert f"its best seed evaluated at {h5_best:.1f} at 100,000 steps, and the stored 100,000-step run's best at {stored_best:.1f}" in text
+    assert f"$H=5$'s best seed evaluated at {h5_best:.1f} at 100,000 steps, and the stored 100,000-step run's best at {stored_best:.1f}" in text
     fig4_text = (BOOK / "experiments" / "fig4.md").read_text()
     assert (f"seed 4 evaluated at {last[4]:.1f} at 100,000 steps (the best seed of $H=5$ there: {h5_best:.1f}; the stored "
             f"100,000-step run's best: {stored_best:.1f})") in fig4_text
@@ -529,10 +529,9 @@ def test_the_pp_n4_bullet_quotes_the_stored_50k_runs_the_retrained_ones_replace(
     text = (BOOK / "reproduction.md").read_text()
     quotes = [report.quote(report.final_per_seed(run, "PP-N4-v0", lab)) for lab, run in stored.items()]
     assert f"the stored 50,000-step runs of DIAL, TarMAC and Comm-OA gave {quotes[0]}, {quotes[1]} and {quotes[2]}" in text
-    d = short_runs[(short_runs["env"] == "PP-N4-v0") & (short_runs["label"] == "MADDPG")]
-    maddpg = report.final_per_seed(d[d["step"] <= 50_000], "PP-N4-v0", "MADDPG")
+    maddpg = report.final_per_seed(short_runs[short_runs["run"] == PP_N4_MADDPG_50K], "PP-N4-v0", "MADDPG")  # stored, as TarMAC's
     tarmac = report.final_per_seed(stored["TarMAC"], "PP-N4-v0", "TarMAC")
-    assert f"the stored 50,000-step run gave {report.quote_difference(tarmac, maddpg)}" in text
+    assert f"the stored 50,000-step runs gave {report.quote_difference(tarmac, maddpg)}" in text
 
 
 @pytest.mark.parametrize("env, label, same", [("CN-N3-v0", "MADDPG", True), ("CN-N3-v0", "Comm-OA", True),
@@ -629,12 +628,20 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
-    assert pp4.index[pp4["trend"] == "rising"].tolist() == ["IS"] and pp4.loc["IS", "steps"] == 200_000
-    assert (pp4.drop(index="IS")["steps"] == 100_000).all()
-    assert f"only IS is rising by this rule, read at 200,000 steps, the only scheme stored that long there: {pp4.loc['IS', 'gain']}" in bullet
-    stored = short_runs[short_runs["run"] == PP_N4_IS_100K]
-    replicate = trend_table(stored, envs=["PP-N4-v0"]).set_index("scheme").loc["IS"]
-    assert f"(its stored 100,000-step replicate rose {replicate['gain']} over its second half)" in bullet
+    assert pp4.index[pp4["trend"] == "rising"].tolist() == list(PP_N4_200K) and (pp4.loc[list(PP_N4_200K), "steps"] == 200_000).all()
+    assert (pp4.drop(index=list(PP_N4_200K))["steps"] == 100_000).all()
+    assert (f"MADDPG and IS are rising by this rule, read at 200,000 steps, the two schemes stored that long there: "
+            f"MADDPG {pp4.loc['MADDPG', 'gain']} and IS {pp4.loc['IS', 'gain']} over their second half") in bullet
+    stored = short_runs[short_runs["run"].isin([PP_N4_IS_100K, PP_N4_MADDPG_100K])]
+    replicate = trend_table(stored, envs=["PP-N4-v0"]).set_index("scheme")
+    assert (f"(their stored 100,000-step replicates rose MADDPG {replicate.loc['MADDPG', 'gain']} and IS "
+            f"{replicate.loc['IS', 'gain']} over their second half)") in bullet
+    d4 = report.one_run_per_seed(short_runs[(short_runs["env"] == "PP-N4-v0") & short_runs["label"].isin(PP_N4_200K)])
+    took_off = {lab: sorted(int(c[c > 30].index.min()) for _, c in g.pivot(index="step", columns="seed", values="eval_return").items())
+                for lab, g in d4.groupby("label")}
+    assert all(len(v) == 5 for v in took_off.values())
+    assert (f"every seed of IS having taken off between {took_off['IS'][0]:,} and {took_off['IS'][-1]:,} steps and MADDPG's between "
+            f"{took_off['MADDPG'][0]:,} and {took_off['MADDPG'][-1]:,}") in bullet
     assert pp4.loc["ATOC", "steps"] == 100_000 and f"ATOC gained {pp4.loc['ATOC', 'gain']} over its second half" in bullet
     # the CN N=3 bullet: MADDPG hardly moved after 50,000 steps, the four communication baselines kept rising
     cn = t[t["setting"] == "CN-N3-v0"].set_index("scheme")
@@ -1150,7 +1157,7 @@ def test_the_pp_n4_bullet_quotes_is_at_200k_as_its_merged_run_gives_it(short_run
     d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
     g = d[d["label"] == "IS"]
     assert set(g["run"]) == {run} and g["step"].max() == 200_000
-    assert (d[d["label"] != "IS"].groupby("label")["step"].max() <= 100_000).all()
+    assert (d[~d["label"].isin(PP_N4_200K)].groupby("label")["step"].max() <= 100_000).all()
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     finals = report.final_by_seed(d, "PP-N4-v0", "IS")
     ref = reference_returns("PP-N4-v0")
@@ -1189,6 +1196,40 @@ def test_the_pp_n4_bullet_quotes_is_at_200k_as_its_merged_run_gives_it(short_run
         f"final performance {at100[2]:.1f} and {at100[3]:.1f})") in fig3
 
 
+def test_the_pp_n4_bullet_quotes_maddpg_at_200k_as_its_run_gives_it(short_runs):
+    """reproduction.md's "At 200,000 steps (MADDPG and IS)" bullet and the bar: PP N=4's MADDPG read from its
+    200,000-step run (each seed's final performance, when it first passed a return of 30, which seed stayed far
+    above random actions, the critics' mean Q, the 150,000-step reading, the share of the span), and how far
+    its interval's lower end is from random actions'."""
+    from is_core.train import reference_returns
+
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    g = d[d["label"] == "MADDPG"]
+    assert set(g["run"]) == {PP_N4_MADDPG_200K} and g["step"].max() == 200_000
+    ref = reference_returns("PP-N4-v0")
+    x = report.final_per_seed(d, "PP-N4-v0", "MADDPG")
+    finals = ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}"
+    share = (x.mean() - ref["random"]) / (ref["heuristic"] - ref["random"])
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert f"MADDPG ends at {report.quote(x)} (final performance {finals}; {share:.2f} of the span), an interval that reaches below random" in text
+    curves = g.pivot(index="step", columns="seed", values="eval_return")
+    passed = [int(c[c > 30].index.min()) for _, c in curves.items()]
+    assert ("(first at " + ", ".join(f"{s:,}" for s in passed[:-1]) + f" and {passed[-1]:,} steps, seeds 0 to 4)") in text
+    # only seed 4 stayed far above random actions (at 30 or more) after it first passed 30; every other one fell below 30 again
+    stayed = [k for k, c in curves.items() if (c.loc[passed[k]:] >= 30).all()]
+    assert stayed == [4] and all((c.loc[passed[k]:] < 30).any() for k, c in curves.items() if k != 4)
+    assert f"seed 1 evaluated at {curves.loc[192_500, 1]:.1f} at 192,500 steps and {curves.loc[200_000, 1]:.1f} at 200,000" in text
+    at150 = report.quote(report.final_per_seed(d[d["step"] <= 150_000], "PP-N4-v0", "MADDPG"))
+    assert f"its critics' mean $Q$ rose to {g[g['step'] == 200_000]['q_mean'].mean():.2f} at 200,000 ({at150} at 150,000 steps)" in text
+    from is_core.experiments import mean_ci95
+
+    _, lo, _ = mean_ci95(list(x))
+    assert lo < ref["random"] and f"MADDPG does not, by {ref['random'] - lo:.1f} at its interval's lower end ({report.quote(x)}" in text
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert (f"MADDPG {report.quote(x)}, its interval reaching below random actions: every seed passed a return of 30 at some "
+            f"evaluation (between {min(passed):,} and {max(passed):,} steps) but only seed 4 stayed far above random actions") in fig3
+
+
 def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(short_runs):
     """The pages read PP N=4's IS from its 200,000-step run and also say what the stored 100,000-step run
     (its replicate, its own folder, read nowhere else) gave at 50,000 and 100,000 steps, and its interval
@@ -1203,6 +1244,11 @@ def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(shor
     assert f"the stored run, continued from the 50,000-step one, gave {at50} at 50,000 steps and {at100} at 100,000" in repro
     assert f"the stored 100,000-step run gave {at50})" in repro  # Fig. 4's bullet
     assert f"the interval against Comm-OA excluded zero, {versus}, and the others did not" in repro
+    # and IS against MADDPG's stored replicate at 100,000 steps
+    longest = report.one_run_per_seed(d[d["label"] == "IS"])
+    is100 = report.final_per_seed(longest[longest["step"] <= 100_000], "PP-N4-v0", "IS")
+    old = report.final_per_seed(d[d["run"] == PP_N4_MADDPG_100K], "PP-N4-v0", "MADDPG")
+    assert f"{report.quote_difference(is100, old)} with MADDPG's stored replicate)" in repro
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     assert f"IS's {at50} and {at100})" in fig3
     fig4 = " ".join((BOOK / "experiments" / "fig4.md").read_text().split())
@@ -1264,11 +1310,13 @@ def test_the_rerun_page_quotes_where_pp_n4_maddpgs_retrain_parts_from_its_stored
     new = load_metrics(BOOK / "results" / PP_N4_MADDPG_200K).set_index(["seed", "step"])
     old = load_metrics(BOOK / "results" / PP_N4_MADDPG_100K).set_index(["seed", "step"])
     warm = [k for k in old.index if k[1] < 10_000]
-    cols = ["eval_return", "train_return", "pre_tanh_abs"]
-    assert (new.loc[warm, cols].to_numpy() == old.loc[warm, cols].to_numpy()).all()
-    a, b = new.loc[(1, 10_000), "critic_loss"], old.loc[(1, 10_000), "critic_loss"]
-    assert a != b and (new.loc[(0, 10_000), "critic_loss"] == old.loc[(0, 10_000), "critic_loss"])
+    assert new.loc[warm, ["eval_return", "train_return"]].equals(old.loc[warm, ["eval_return", "train_return"]])
+    pre = (new.loc[warm, "pre_tanh_abs"] - old.loc[warm, "pre_tanh_abs"]).abs()
     text = " ".join((BOOK / "rerun.md").read_text().split())
+    assert 0 < pre.max() < 1e-8 and f"(by up to {pre.max():.1e}, seed 0: {new.loc[warm[0], 'pre_tanh_abs']:.8f} both to eight digits)" in text
+    assert f"{old.loc[warm[0], 'pre_tanh_abs']:.8f}" == f"{new.loc[warm[0], 'pre_tanh_abs']:.8f}"
+    a, b = new.loc[(1, 10_000), "critic_loss"], old.loc[(1, 10_000), "critic_loss"]
+    assert f"{a:.6f}" != f"{b:.6f}"
     assert f"seed 1's critic loss reads {a:.6f} against the stored {b:.6f}" in text
     import json
 
@@ -1278,4 +1326,17 @@ def test_the_rerun_page_quotes_where_pp_n4_maddpgs_retrain_parts_from_its_stored
     q = [report.quote(report.final_per_seed(d[(d["run"] == r) & (d["step"] <= 100_000)], "PP-N4-v0", "MADDPG"))
          for r in (PP_N4_MADDPG_200K, PP_N4_MADDPG_100K)]
     assert f"(final performance {q[0]} retrained against {q[1]} stored" in text
+
+
+def test_the_pp_n4_bullets_give_the_lower_ends_that_round_to_zero(short_runs):
+    """Where a quoted interval's lower end rounds to 0.0, the prose gives it to two decimals (it decides whether
+    the interval lies above zero): ATOC and IS with H=3 minus MADDPG at 50,000 steps, MADDPG from its 200,000-step run."""
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    d = d[d["step"] <= 50_000]
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    for lab, quoted in (("ATOC", "1.3 [0.0, 2.5] against MADDPG's replicate, its lower end {lo:.2f}"),
+                        ("IS (H=3)", "1.4 [0.0, 2.8] at 50,000, its lower end {lo:.2f}, above zero there")):
+        a, b, _ = report.final_pair(d, "PP-N4-v0", lab, "MADDPG")
+        _, lo, _ = report.difference_ci(a, b)
+        assert 0 < lo < 0.05 and quoted.format(lo=lo) in repro
 
