@@ -99,6 +99,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K] + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
         + [("diff@", "PP-N4-v0", "TarMAC", "MADDPG", 50_000), ("diff@", "PP-N4-v0", "ATOC", "MADDPG", 50_000)]
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
+        + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000),
+           ("diff", "PP-N4-v0", "IS", "IS (H=7)")] + [("diff@", "PP-N4-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
     ),
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
@@ -136,6 +138,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS", "IS (no attention)"),
            ("diff", "PP-N4-v0", "IS (no attention)", "MADDPG"), ("early", "PP-N4-v0", "IS (no attention)", "MADDPG")]
         + [("final@", "PP-N4-v0", "IS (no attention)", 50_000)]
+        + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000)]
     ),
     "experiments/fig5.md": [("final", "PP-N3-v0", "IS")],
     "experiments/fig6.md": (
@@ -399,9 +402,23 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
             f"100,000-step run's best: {stored_best:.1f})") in fig4_text
     assert "final performance " + ", ".join(f"{x:.1f}" for x in is_seeds.iloc[:-1]) + f" and {is_seeds.iloc[-1]:.1f})" in fig4_text
     # IS with H=7 and IS without attention
-    h7 = above[above.index.get_level_values("label") == "IS (H=7)"]
-    assert sorted(h7.index) == [("IS (H=7)", s) for s in (17_500, 22_500, 47_500)]
-    assert f"{h7.iloc[0]:.2f} at 17,500, {h7.iloc[1]:.2f} at 22,500 and {h7.iloc[2]:.2f} at 47,500" in text
+    h7 = above[above.index.get_level_values("label") == "IS (H=7)"].droplevel("label")
+    assert list(h7.loc[:50_000].index) == [12_500] and f"that of $H=7$ at one, {h7[12_500]:.2f} at 12,500" in text
+    old_h7 = short_runs[short_runs["run"] == "PP-N4-v0__is-H7__50000steps__seeds0-1-2-3-4__short"].groupby("step")["eval_return"].mean()
+    old_h7 = old_h7[old_h7 > random]
+    assert list(old_h7.index) == [17_500, 22_500, 47_500]
+    assert (f"(the stored 50,000-step run's at three, {old_h7[17_500]:.2f} at 17,500, {old_h7[22_500]:.2f} at 22,500 and "
+            f"{old_h7[47_500]:.2f} at 47,500)") in text
+    h7_late = means.loc["IS (H=7)"].loc[52_500:]  # after 50,000 steps: above random from 77,500 steps on
+    assert (h7_late.loc[77_500:] > random).all() and not (h7_late.loc[75_000] > random)
+    assert (f"$H=7$'s mean passed 6.2 at {int((h7_late > random).sum())} of the {len(h7_late)} evaluations after 50,000 steps, every one "
+            f"from 77,500 steps on ({h7_late.loc[77_500]:.2f} there, {h7_late.loc[100_000]:.2f} at 100,000)") in text
+    h7_curves = d[d["label"] == "IS (H=7)"].pivot(index="step", columns="seed", values="eval_return")
+    assert {k: int(c[c > 30].index.min()) for k, c in h7_curves.items() if (c > 30).any()} == {4: 82_500}
+    h7_finals = report.final_per_seed(d, "PP-N4-v0", "IS (H=7)")
+    h7_text = ", ".join(f"{x:.1f}" for x in h7_finals[:-1]) + f" and {h7_finals[-1]:.1f}"
+    assert f"first passed a return of 30 at 82,500 steps (its seeds end at a final performance of {h7_text})" in text
+    assert f"$H=7$'s seed 4, at 82,500 steps, final performance {h7_text})" in fig4_text
     na = above[above.index.get_level_values("label") == "IS (no attention)"].droplevel("label")
     assert list(na.loc[:50_000].index) == [22_500, 30_000, 50_000]
     assert f"{na[22_500]:.2f} at 22,500, {na[30_000]:.2f} at 30,000 and {na[50_000]:.2f} at 50,000" in text
@@ -468,6 +485,29 @@ def test_fig4s_pp_n4_prose_quotes_the_stored_50k_no_attention_run_its_sharded_ru
     assert sorted(shard_seeds(BOOK / "results" / "PP-N4-v0__is-H5-noatt__100000steps__seeds0-1-2-3-4__short")) == [(0, 1, 2), (3, 4)]
 
 
+def test_fig4s_pp_n4_prose_quotes_the_stored_50k_h7_run_its_sharded_run_replaces(short_runs):
+    """PP N=4's IS with H=7 at 100,000 steps was trained from the start as seed shards (a replicate); the pages also
+    quote the stored 50,000-step run, alone, against the stored MADDPG run and, over the first half, from H=3 and H=5."""
+    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    old_run = d[d["run"] == "PP-N4-v0__is-H7__50000steps__seeds0-1-2-3-4__short"]
+    old = report.final_per_seed(old_run, "PP-N4-v0", "IS (H=7)")
+    maddpg = report.final_per_seed(d[d["run"] == PP_N4_MADDPG_50K], "PP-N4-v0", "MADDPG")
+    longest = report.one_run_per_seed(d)
+    longest = longest[longest["step"] <= 50_000]
+    early = [report.quote_difference(report.early_per_seed(longest, "PP-N4-v0", lab), report.early_per_seed(old_run, "PP-N4-v0", "IS (H=7)"))
+             for lab in ("IS (H=3)", "IS")]
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    fig4 = " ".join((BOOK / "experiments" / "fig4.md").read_text().split())
+    assert f"a replicate of the stored 50,000-step run: that run gave {report.quote(old)}), without attention" in repro
+    assert f"the stored 50,000-step run gave {report.quote(old)}), IS without attention" in fig4
+    assert f"the stored 50,000-step runs gave {report.quote_difference(old, maddpg)})" in repro
+    assert f"with the stored 50,000-step run of $H=7$, {early[0]} and {early[1]})" in repro
+    assert f"({early[0]} and {early[1]} with the stored 50,000-step run of $H=7$)" in fig4
+    from is_core.shards import shard_seeds
+
+    assert sorted(shard_seeds(BOOK / "results" / "PP-N4-v0__is-H7__100000steps__seeds0-1-2-3-4__short")) == [(0, 1, 2), (3, 4)]
+
+
 def test_fig4s_job_times_are_the_logged_ones():
     """book/experiments/fig4.md: the 100,000-step runs of 2026-12-22 as their folders logged them (wall and
     CPU seconds at the last step; the job time, from the sweep's log, within 2.5% above the logged wall
@@ -494,6 +534,11 @@ def test_fig4s_job_times_are_the_logged_ones():
     assert (f"2,320 s and 3,238 s ({round(last.loc[3, 'cpu_time_s']):,} s and {round(last.loc[0, 'cpu_time_s']):,} s of CPU time) "
             "against 0.73 h and 1.06 h") in text
     assert "2,320 s and 3,238 s against the dry run's 0.73 h and 1.06 h" in " ".join((BOOK / "rerun.md").read_text().split())
+    m = load_metrics(BOOK / "results" / "PP-N4-v0__is-H7__100000steps__seeds0-1-2-3-4__short")
+    last = m[m["step"] == 100_000].set_index("seed")
+    assert 1.0 <= 3_894 / last.loc[0, "wall_time_s"] <= 1.025 and 1.0 <= 2_743 / last.loc[3, "wall_time_s"] <= 1.025
+    assert (f"3,894 s and 2,743 s ({round(last.loc[0, 'cpu_time_s']):,} s and {round(last.loc[3, 'cpu_time_s']):,} s of CPU time) "
+            "against 1.22 h and 0.82 h") in text
     # Table 1's partially observable run, trained the same day (book/experiments/table1.md)
     po = load_metrics(BOOK / "results" / "PP-N3-PO-v0__is-H5__100000steps__seeds0-1-2-3-4__short")
     last = po[(po["step"] == 100_000) & (po["seed"] == 0)].iloc[0]
@@ -1098,7 +1143,7 @@ def test_the_reproduction_page_quotes_the_retrains_that_are_replicates(short_run
 
     pairs = report.retrain_pairs(short_runs)
     rep = pairs[pairs["same_seeds"] == 0]
-    pp4 = ("DIAL", "TarMAC", "Comm-OA", "ATOC", "IS (H=3)", "IS (no attention)", "IS", "MADDPG")
+    pp4 = ("DIAL", "TarMAC", "Comm-OA", "ATOC", "IS (H=3)", "IS (H=7)", "IS (no attention)", "IS", "MADDPG")
     assert sorted(zip(rep["env"], rep["label"], rep["budget"])) == sorted(
         [("PP-N4-v0", lab, 50_000) for lab in pp4] + [("PP-N4-v0", lab, 100_000) for lab in ("IS", "MADDPG")]
         + [("TJ-N4-v0", lab, 50_000) for lab in SIX])
