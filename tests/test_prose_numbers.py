@@ -292,6 +292,16 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     assert f"it was {probability_of_improvement(at50['IS'], at50['MADDPG']):.0%}, and with the stored replicate" in bullet
 
 
+def after_50k_sentence(means, label: str, since: int, random: float, name: str) -> str:
+    """The PP N=4 bullets' sentence on a variant's 5-seed mean after 50,000 steps: at how many evaluations it
+    passed random actions' return, every one from ``since`` on (checked here), the mean there and at 100,000."""
+    late = means.loc[label].loc[52_500:]
+    before = late.index[late.index.get_loc(since) - 1]
+    assert (late.loc[since:] > random).all() and not (late.loc[before] > random), f"{label}: above random from {since:,} on"
+    return (f"{name}'s mean passed 6.2 at {int((late > random).sum())} of the {len(late)} evaluations after 50,000 steps, every one "
+            f"from {since:,} steps on ({late.loc[since]:.2f} there, {late.loc[100_000]:.2f} at 100,000)")
+
+
 def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs):
     """reproduction.md says which PP N=4 evaluations (mean over the 5 seeds) passed random actions'
     return; recompute them from the stored runs and the environment's reference returns."""
@@ -386,10 +396,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert sorted(h3.loc[:50_000].index) == [15_000, 22_500, 32_500, 40_000]
     assert (f"passed 6.2 at four evaluations up to 50,000 steps, {h3[15_000]:.2f} at 15,000, {h3[22_500]:.2f} at 22,500, "
             f"{h3[32_500]:.2f} at 32,500 and {h3[40_000]:.2f} at 40,000") in text
-    h3_late = means.loc["IS (H=3)"].loc[52_500:]  # after 50,000 steps: above random from 65,000 steps on
-    assert (h3_late.loc[65_000:] > random).all() and not (h3_late.loc[62_500] > random)
-    assert (f"$H=3$'s mean passed 6.2 at {int((h3_late > random).sum())} of the {len(h3_late)} evaluations after 50,000 steps, every one "
-            f"from 65,000 steps on ({h3_late.loc[65_000]:.2f} there, {h3_late.loc[100_000]:.2f} at 100,000)") in text
+    assert after_50k_sentence(means, "IS (H=3)", 65_000, random, "$H=3$") in text
     h3_finals = report.final_per_seed(d, "PP-N4-v0", "IS (H=3)")
     assert "its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in h3_finals[:-1]) + f" and {h3_finals[-1]:.1f}" in text
     last = d[(d["label"] == "IS (H=3)") & (d["step"] == 100_000)].set_index("seed")["eval_return"]
@@ -409,10 +416,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert list(old_h7.index) == [17_500, 22_500, 47_500]
     assert (f"(the stored 50,000-step run's at three, {old_h7[17_500]:.2f} at 17,500, {old_h7[22_500]:.2f} at 22,500 and "
             f"{old_h7[47_500]:.2f} at 47,500)") in text
-    h7_late = means.loc["IS (H=7)"].loc[52_500:]  # after 50,000 steps: above random from 77,500 steps on
-    assert (h7_late.loc[77_500:] > random).all() and not (h7_late.loc[75_000] > random)
-    assert (f"$H=7$'s mean passed 6.2 at {int((h7_late > random).sum())} of the {len(h7_late)} evaluations after 50,000 steps, every one "
-            f"from 77,500 steps on ({h7_late.loc[77_500]:.2f} there, {h7_late.loc[100_000]:.2f} at 100,000)") in text
+    assert after_50k_sentence(means, "IS (H=7)", 77_500, random, "$H=7$") in text
     h7_curves = d[d["label"] == "IS (H=7)"].pivot(index="step", columns="seed", values="eval_return")
     assert {k: int(c[c > 30].index.min()) for k, c in h7_curves.items() if (c > 30).any()} == {4: 82_500}
     h7_finals = report.final_per_seed(d, "PP-N4-v0", "IS (H=7)")
@@ -422,10 +426,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     na = above[above.index.get_level_values("label") == "IS (no attention)"].droplevel("label")
     assert list(na.loc[:50_000].index) == [22_500, 30_000, 50_000]
     assert f"{na[22_500]:.2f} at 22,500, {na[30_000]:.2f} at 30,000 and {na[50_000]:.2f} at 50,000" in text
-    na_late = means.loc["IS (no attention)"].loc[52_500:]  # after 50,000 steps: above random from 67,500 steps on
-    assert (na_late.loc[67_500:] > random).all() and not (na_late.loc[65_000] > random)
-    assert (f"IS without attention's mean passed 6.2 at {int((na_late > random).sum())} of the {len(na_late)} evaluations after "
-            f"50,000 steps, every one from 67,500 steps on ({na_late.loc[67_500]:.2f} there, {na_late.loc[100_000]:.2f} at 100,000)") in text
+    assert after_50k_sentence(means, "IS (no attention)", 67_500, random, "IS without attention") in text
     na_curves = d[d["label"] == "IS (no attention)"].pivot(index="step", columns="seed", values="eval_return")
     assert {k: int(c[c > 30].index.min()) for k, c in na_curves.items() if (c > 30).any()} == {1: 80_000, 3: 92_500}
     na_finals = report.final_per_seed(d, "PP-N4-v0", "IS (no attention)")
