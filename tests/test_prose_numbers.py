@@ -292,6 +292,12 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     assert f"it was {probability_of_improvement(at50['IS'], at50['MADDPG']):.0%}, and with the stored replicate" in bullet
 
 
+def first_past_30(curves) -> dict[int, int]:
+    """Per seed (the columns of ``curves``, evaluation returns indexed by step), the first step whose return passed
+    30, the PP N=4 bullets' "took off"; seeds that never did are left out."""
+    return {int(k): int(c[c > 30].index.min()) for k, c in curves.items() if (c > 30).any()}
+
+
 def after_50k_sentence(means, label: str, since: int, random: float, name: str) -> str:
     """The PP N=4 bullets' sentence on a variant's 5-seed mean after 50,000 steps: at how many evaluations it
     passed random actions' return, every one from ``since`` on (checked here), the mean there and at 100,000."""
@@ -340,7 +346,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
             f"of the {words[len(after)]} evaluations from 77,500 steps on, highest at {after.idxmax():,} steps ({after.max():.2f}) "
             f"and {after.loc[100_000]:.2f} at 100,000") in text
     is_curves = d[d["label"] == "IS"].pivot(index="step", columns="seed", values="eval_return")
-    took_off = {k: int(c[c > 30].index.min()) for k, c in is_curves.items() if (c > 30).any()}
+    took_off = first_past_30(is_curves)
     assert took_off == {2: 92_500, 3: 97_500}
     assert (f"seeds 2 and 3 first passing a return of 30 at 92,500 and 97,500 steps (peaks {is_curves[2].max():.1f} and "
             f"{is_curves[3].max():.1f})") in text
@@ -348,7 +354,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert (f"MADDPG's passed 6.2 at 77,500, 80,000 and 95,000 steps ({m[77_500]:.2f}, {m[80_000]:.2f} and {m[95_000]:.2f}) and "
             f"at its last two evaluations, 97,500 and 100,000 steps ({m[97_500]:.2f} and {m[100_000]:.2f})") in text
     maddpg_curves = d[d["label"] == "MADDPG"].pivot(index="step", columns="seed", values="eval_return")
-    assert {k: int(c[c > 30].index.min()) for k, c in maddpg_curves.items() if (c > 30).any()} == {4: 97_500}
+    assert first_past_30(maddpg_curves) == {4: 97_500}
     assert f"where its seed 4 took off (first passing a return of 30 at 97,500 steps, evaluated at {maddpg_curves.loc[100_000, 4]:.1f} at 100,000)" in text
     maddpg_seeds = report.final_per_seed(d, "PP-N4-v0", "MADDPG")
     assert ("its seeds end at a final performance of " + ", ".join(f"{x:.1f}" for x in maddpg_seeds[:-1])
@@ -418,7 +424,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
             f"{old_h7[47_500]:.2f} at 47,500)") in text
     assert after_50k_sentence(means, "IS (H=7)", 77_500, random, "$H=7$") in text
     h7_curves = d[d["label"] == "IS (H=7)"].pivot(index="step", columns="seed", values="eval_return")
-    assert {k: int(c[c > 30].index.min()) for k, c in h7_curves.items() if (c > 30).any()} == {4: 82_500}
+    assert first_past_30(h7_curves) == {4: 82_500}
     h7_finals = report.final_per_seed(d, "PP-N4-v0", "IS (H=7)")
     h7_text = ", ".join(f"{x:.1f}" for x in h7_finals[:-1]) + f" and {h7_finals[-1]:.1f}"
     assert f"first passed a return of 30 at 82,500 steps (its seeds end at a final performance of {h7_text})" in text
@@ -428,7 +434,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     assert f"{na[22_500]:.2f} at 22,500, {na[30_000]:.2f} at 30,000 and {na[50_000]:.2f} at 50,000" in text
     assert after_50k_sentence(means, "IS (no attention)", 67_500, random, "IS without attention") in text
     na_curves = d[d["label"] == "IS (no attention)"].pivot(index="step", columns="seed", values="eval_return")
-    assert {k: int(c[c > 30].index.min()) for k, c in na_curves.items() if (c > 30).any()} == {1: 80_000, 3: 92_500}
+    assert first_past_30(na_curves) == {1: 80_000, 3: 92_500}
     na_finals = report.final_per_seed(d, "PP-N4-v0", "IS (no attention)")
     na_text = ", ".join(f"{x:.1f}" for x in na_finals[:-1]) + f" and {na_finals[-1]:.1f}"
     assert f"its seeds 1 and 3 first passing a return of 30 at 80,000 and 92,500 steps, and its seeds end at a final performance of {na_text}" in text
@@ -683,7 +689,7 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert (f"(their stored 100,000-step replicates rose MADDPG {replicate.loc['MADDPG', 'gain']} and IS "
             f"{replicate.loc['IS', 'gain']} over their second half)") in bullet
     d4 = report.one_run_per_seed(short_runs[(short_runs["env"] == "PP-N4-v0") & short_runs["label"].isin(PP_N4_200K)])
-    took_off = {lab: sorted(int(c[c > 30].index.min()) for _, c in g.pivot(index="step", columns="seed", values="eval_return").items())
+    took_off = {lab: sorted(first_past_30(g.pivot(index="step", columns="seed", values="eval_return")).values())
                 for lab, g in d4.groupby("label")}
     assert all(len(v) == 5 for v in took_off.values())
     assert (f"every seed of IS having taken off between {took_off['IS'][0]:,} and {took_off['IS'][-1]:,} steps and MADDPG's between "
@@ -1219,13 +1225,13 @@ def test_the_pp_n4_bullet_quotes_is_at_200k_as_its_merged_run_gives_it(short_run
     at150 = report.quote(report.final_per_seed(d[d["step"] <= 150_000], "PP-N4-v0", "IS"))
     assert (f"its seed mean stayed above 6.2 at every evaluation from {first:,} steps on and ends at {mean.loc[200_000]:.2f} "
             f"({at150} at 150,000 steps)") in text
-    passed = [int(c[c > 30].index.min()) for _, c in curves.items()]
+    passed = list(first_past_30(curves).values())
     assert ("Its seeds first passed a return of 30 at " + ", ".join(f"{s:,}" for s in passed[:-1])
             + f" and {passed[-1]:,} steps (seeds 0 to 4), and its critics' mean $Q$ rose to "
             f"{g[g['step'] == 200_000]['q_mean'].mean():.2f} at 200,000") in text
     assert min(passed) == 92_500 and max(passed) == 120_000
     atoc = d[d["label"] == "ATOC"].pivot(index="step", columns="seed", values="eval_return")
-    atoc_first = sorted(int(c[c > 30].index.min()) for _, c in atoc.items() if (c > 30).any())
+    atoc_first = sorted(first_past_30(atoc).values())
     assert f"later than ATOC's three (which first passed 30 at {atoc_first[0]:,}-{atoc_first[-1]:,} steps)" in text
     authors = parity.load_anchors()
     last = authors[authors["step"] == authors["step"].max()].iloc[0]
@@ -1235,7 +1241,7 @@ def test_the_pp_n4_bullet_quotes_is_at_200k_as_its_merged_run_gives_it(short_run
     assert (f"IS {report.quote(x)}, every one of its seeds learned (each first passed a return of 30 between "
             f"{min(passed):,} and {max(passed):,} steps)") in fig3
     early = curves.loc[:100_000]
-    took_off = {k: int(c[c > 30].index.min()) for k, c in early.items() if (c > 30).any()}
+    took_off = first_past_30(early)
     at100 = report.final_by_seed(d[d["step"] <= 100_000], "PP-N4-v0", "IS")
     assert took_off == {2: 92_500, 3: 97_500} and (
         f"two of IS's seeds took off before 100,000 steps (seeds 2 and 3 first passed a return of 30 at 92,500 and 97,500 steps; "
@@ -1259,7 +1265,7 @@ def test_the_pp_n4_bullet_quotes_maddpg_at_200k_as_its_run_gives_it(short_runs):
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     assert f"MADDPG ends at {report.quote(x)} (final performance {finals}; {share:.2f} of the span), an interval that reaches below random" in text
     curves = g.pivot(index="step", columns="seed", values="eval_return")
-    passed = [int(c[c > 30].index.min()) for _, c in curves.items()]
+    passed = list(first_past_30(curves).values())
     assert ("(first at " + ", ".join(f"{s:,}" for s in passed[:-1]) + f" and {passed[-1]:,} steps, seeds 0 to 4)") in text
     # only seed 4 stayed far above random actions (at 30 or more) after it first passed 30; every other one fell below 30 again
     stayed = [k for k, c in curves.items() if (c.loc[passed[k]:] >= 30).all()]
