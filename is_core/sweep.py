@@ -77,6 +77,9 @@ PROFILES: dict[str, Profile] = {
     # and at four times the study's budget, where the 100,000-step curves are still rising (issue 14: "more where
     # the curves are still rising"); continues each 100,000-step run from its checkpoint likewise
     "short-200k": Profile("short", 200_000, (0, 1, 2, 3, 4)),
+    # and at 300,000 steps, continuing the 200,000-step runs likewise: PP N=4's MADDPG, still rising at 200,000
+    # steps and not yet above random actions there (issue 14's bar)
+    "short-300k": Profile("short", 300_000, (0, 1, 2, 3, 4)),
     # issue 14's fallback where the short recipe misses its bar: the paper's recipe (matched to the
     # authors' update) at 300,000 steps, by which the authors' own code learned PP N=2 here
     "paper-300k": Profile("paper", 300_000, (0, 1, 2, 3, 4)),
