@@ -504,6 +504,21 @@ def test_the_short_200k_profile_is_the_short_recipe_at_200000_steps_beside_its_1
         assert a.run_dir.name == b.run_dir.name.replace("100000steps", "200000steps")
 
 
+@pytest.mark.parametrize("longer_profile, shorter_profile, steps", [("short-200k", "short-100k", 200_000), ("short-300k", "short-200k", 300_000)])
+def test_each_longer_short_profile_continues_the_one_before(tmp_path, longer_profile, shorter_profile, steps):
+    """short-200k continues short-100k's runs, short-300k short-200k's (PP N=4's MADDPG, not above random actions
+    at 200,000 steps): the same recipe, seeds and folder names but the budget, so that the shorter finished run
+    is the one the longer job continues."""
+    from is_core.config import recipe_fields
+
+    longer = sweep.jobs(["fig3-pp-n4"], longer_profile, tmp_path)
+    shorter = sweep.jobs(["fig3-pp-n4"], shorter_profile, tmp_path)
+    assert [j.config.total_steps for j in longer] == [steps] * 6
+    for a, b in zip(longer, shorter):
+        assert a.config.replace(total_steps=b.config.total_steps) == b.config and recipe_fields(a.config) == recipe_fields(b.config)
+        assert a.run_dir.name == b.run_dir.name.replace(f"{b.config.total_steps}steps", f"{steps}steps")
+
+
 def test_longer_runs_loads_what_is_stored_at_the_longer_budget_and_names_the_rest(tmp_path):
     """The second figure of Fig. 3 and Fig. 6: the runs of the longer profile that are stored (here a
     1,000-step `ci` run beside a missing one), never training; the caption names the missing run and
