@@ -1392,3 +1392,12 @@ def test_the_pp_n4_bullets_give_the_lower_ends_that_round_to_zero(short_runs):
         _, lo, _ = report.difference_ci(a, b)
         assert 0 < lo < 0.05 and quoted.format(lo=lo) in repro
 
+
+def test_the_pp_n4_verdicts_bullet_quotes_atoc_against_maddpg_between_the_stored_50k_runs(short_runs):
+    """Claim 5 was reproduced at 50,000 steps between the stored runs of ATOC and MADDPG (ATOC's since retrained)."""
+    d = short_runs[short_runs["env"] == "PP-N4-v0"]
+    atoc = report.final_per_seed(d[d["run"] == "PP-N4-v0__atoc__50000steps__seeds0-1-2-3-4__short"], "PP-N4-v0", "ATOC")
+    maddpg = report.final_per_seed(d[d["run"] == PP_N4_MADDPG_50K], "PP-N4-v0", "MADDPG")
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert f"the stored 50,000-step run gave {report.quote_difference(atoc, maddpg)} against the stored MADDPG run" in repro
+

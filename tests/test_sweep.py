@@ -490,32 +490,20 @@ def test_the_paper_300k_profile_trains_the_paper_recipe_to_300000_steps_with_fiv
     assert not {j.run_dir for j in jobs} & {j.run_dir for j in short}
 
 
-def test_the_short_200k_profile_is_the_short_recipe_at_200000_steps_beside_its_100000_step_runs(tmp_path):
-    """Where PP N=2's and N=3's 100,000-step curves still rise: the same recipe and seeds, only the
-    budget doubled, so each job's shorter runs are the ones :func:`shorter_run` can continue."""
-    from is_core.config import recipe_fields
-
-    longer = sweep.jobs(["fig3-pp-n2"], "short-200k", tmp_path)
-    shorter = sweep.jobs(["fig3-pp-n2"], "short-100k", tmp_path)
-    assert [j.config.total_steps for j in longer] == [200_000] * 6
-    for a, b in zip(longer, shorter):
-        assert a.config.replace(total_steps=b.config.total_steps) == b.config
-        assert recipe_fields(a.config) == recipe_fields(b.config) and a.run_dir.parent == b.run_dir.parent
-        assert a.run_dir.name == b.run_dir.name.replace("100000steps", "200000steps")
-
-
+@pytest.mark.parametrize("experiment", ["fig3-pp-n2", "fig3-pp-n4"])
 @pytest.mark.parametrize("longer_profile, shorter_profile, steps", [("short-200k", "short-100k", 200_000), ("short-300k", "short-200k", 300_000)])
-def test_each_longer_short_profile_continues_the_one_before(tmp_path, longer_profile, shorter_profile, steps):
-    """short-200k continues short-100k's runs, short-300k short-200k's (PP N=4's MADDPG, not above random actions
+def test_each_longer_short_profile_continues_the_one_before(tmp_path, experiment, longer_profile, shorter_profile, steps):
+    """short-200k continues short-100k's runs (PP N=2's and N=3's curves still rise at 100,000 steps), short-300k short-200k's (PP N=4's MADDPG, not above random actions
     at 200,000 steps): the same recipe, seeds and folder names but the budget, so that the shorter finished run
     is the one the longer job continues."""
     from is_core.config import recipe_fields
 
-    longer = sweep.jobs(["fig3-pp-n4"], longer_profile, tmp_path)
-    shorter = sweep.jobs(["fig3-pp-n4"], shorter_profile, tmp_path)
+    longer = sweep.jobs([experiment], longer_profile, tmp_path)
+    shorter = sweep.jobs([experiment], shorter_profile, tmp_path)
     assert [j.config.total_steps for j in longer] == [steps] * 6
     for a, b in zip(longer, shorter):
         assert a.config.replace(total_steps=b.config.total_steps) == b.config and recipe_fields(a.config) == recipe_fields(b.config)
+        assert a.run_dir.parent == b.run_dir.parent
         assert a.run_dir.name == b.run_dir.name.replace(f"{b.config.total_steps}steps", f"{steps}steps")
 
 
