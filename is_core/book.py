@@ -84,7 +84,7 @@ PROFILES: ProfileTable = {
         # the message ablation replays every stored run of PP-N2 (CI's default: the short recipe's only)
         "message_ablation": {"recipes": []},
         # one table per recipe of stored runs: the short recipe's PP-N2 grid, then round 1's 30,000-step runs
-        "reproduction": {"results": "book/results", "recipes": ["short", "paper_r1"], "fig3_profiles": ["short", "short-100k", "short-200k"]},
+        "reproduction": {"results": "book/results", "recipes": ["short", "paper_r1"], "fig3_profiles": ["short", "short-100k", "short-200k", "short-300k"]},
     },
     # Everything at the paper's scale (hours for the training notebooks).
     "full": {

@@ -135,8 +135,9 @@ RETRAIN_COMPARED = ("eval_return", "critic_loss", "q_mean", "actor_loss")
 
 def retrain_pairs(df: pd.DataFrame, last: int = 3) -> pd.DataFrame:
     """Every stored run that a longer stored run of the same label, setting, recipe and seeds
-    retrained or continued: one row per pair (one per longer run, where there are several),
-    compared at the shorter run's budget (its last evaluation; the longer run's evaluations up to
+    retrained or continued: one row per pair (one per longer run, where there are several, except
+    that longer runs logging the same numbers up to the budget, such as a run and its own
+    continuation to a longer budget, make one pair, with the shortest of them), compared at the shorter run's budget (its last evaluation; the longer run's evaluations up to
     there). Columns: ``env``, ``label``, ``budget``,
     ``seeds``, ``same_seeds`` (how many seeds the two runs logged identically up to the budget:
     every number of :data:`RETRAIN_COMPARED` at every evaluation; a continued run, or a retrain
@@ -155,10 +156,16 @@ def retrain_pairs(df: pd.DataFrame, last: int = 3) -> pd.DataFrame:
         for short, r in runs.sort_values("end").iterrows():
             budget = int(r["end"])
             a = g[g["run"] == short].set_index(["seed", "step"]).sort_index()
-            for longer in runs[(runs["end"] > r["end"]) & (runs["seeds"] == r["seeds"])].index:
+            seen = []  # the longer runs' rows up to the budget, compared so far
+            for longer in runs[(runs["end"] > r["end"]) & (runs["seeds"] == r["seeds"])].sort_values("end").index:
                 b = g[(g["run"] == longer) & (g["step"] <= budget)].set_index(["seed", "step"]).sort_index()
-                if a.index.equals(b.index):
-                    rows.append(_retrain_pair(a, b, r["seeds"], budget, last))
+                if not a.index.equals(b.index):
+                    continue
+                logged = [c for c in RETRAIN_COMPARED if c in b.columns]
+                if any(b[logged].fillna(0).equals(x[logged].fillna(0)) for x in seen):  # a continuation of a longer run already paired
+                    continue
+                seen.append(b)
+                rows.append(_retrain_pair(a, b, r["seeds"], budget, last))
     return pd.DataFrame(rows, columns=cols)
 
 

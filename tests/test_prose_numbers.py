@@ -25,6 +25,9 @@ PP_N4 = SIX
 PP_N4_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000, 100,000 and 50,000 steps)
 PP_N4_200K = ("MADDPG", "IS")
+#: and those stored at 300,000 steps too, continued from their 200,000-step runs' checkpoints (quoted at 300,000 steps
+#: as well; a quantity quoted at 200,000 steps is read from their first 200,000 steps, the 200,000-step runs' own)
+PP_N4_300K = ("MADDPG",)
 #: PP N=4's IS: the stored 100,000-step run, and the 200,000-step run merged from two seed shards that replaced it
 #: (its first 100,000 steps a replicate of the stored run; the pages quote both)
 PP_N4_IS_100K = "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"
@@ -34,6 +37,7 @@ PP_N4_IS_200K = "PP-N4-v0__is-H5__200000steps__seeds0-1-2-3-4__short"
 PP_N4_MADDPG_50K = "PP-N4-v0__maddpg__50000steps__seeds0-1-2-3-4__short"
 PP_N4_MADDPG_100K = "PP-N4-v0__maddpg__100000steps__seeds0-1-2-3-4__short"
 PP_N4_MADDPG_200K = "PP-N4-v0__maddpg__200000steps__seeds0-1-2-3-4__short"
+PP_N4_MADDPG_300K = "PP-N4-v0__maddpg__300000steps__seeds0-1-2-3-4__short"
 #: the schemes stored at 100,000 steps on PP N=2 (quoted at 100,000 and at 50,000 steps)
 PP_N2_100K = SIX
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
@@ -85,8 +89,8 @@ QUOTED: dict[str, list[tuple]] = {
            ("diff@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000), ("early@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000)]
         + [("diff", "TJ-N4-v0", "IS", b) for b in SIX if b != "IS"]
         + [("diff", "TJ-N4-v0", a, "MADDPG") for a in SIX if a not in ("IS", "MADDPG")]
-        + [("final", "PP-N4-v0", lab) if lab not in PP_N4_200K else ("final@", "PP-N4-v0", lab, 100_000) for lab in PP_N4] + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
-        + [("diff", "PP-N4-v0", a, "MADDPG") for a in PP_N4 if a != "MADDPG"] + [("diff@", "PP-N4-v0", "IS", "MADDPG", 100_000)]
+        + [("final", "PP-N4-v0", lab) if lab not in PP_N4_200K else ("final@", "PP-N4-v0", lab, 100_000) for lab in PP_N4] + [("final@", "PP-N4-v0", lab, 200_000) for lab in PP_N4_200K] + [("final", "PP-N4-v0", lab) for lab in PP_N4_300K]
+        + [("diff", "PP-N4-v0", a, "MADDPG") for a in PP_N4 if a != "MADDPG"] + [("diff@", "PP-N4-v0", "IS", "MADDPG", s) for s in (100_000, 200_000)]
         + [("diff", "PP-N4-v0", "IS", b) for b in PP_N4 if b not in ("IS", "MADDPG")]
         + [("final", "PP-N4-v0", "IS (H=3)"), ("diff", "PP-N4-v0", "IS (H=3)", "MADDPG"), ("diff", "PP-N4-v0", "IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", "IS (H=3)", 50_000), ("diff@", "PP-N4-v0", "IS (H=3)", "MADDPG", 50_000),
@@ -108,8 +112,8 @@ QUOTED: dict[str, list[tuple]] = {
                             + [("final@", "CN-N3-v0", lab, 50_000) for lab in CN_N3_100K]
                             + [("final", "PP-N4-v0", lab) if lab not in PP_N4_200K else ("final@", "PP-N4-v0", lab, 100_000)
                                for lab in PP_N4]
-                            + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
-                            + [("diff", "PP-N4-v0", "IS", "MADDPG"), ("diff@", "PP-N4-v0", "IS", "MADDPG", 100_000)]
+                            + [("final@", "PP-N4-v0", lab, 200_000) for lab in PP_N4_200K] + [("final", "PP-N4-v0", lab) for lab in PP_N4_300K]
+                            + [("diff", "PP-N4-v0", "IS", "MADDPG")] + [("diff@", "PP-N4-v0", "IS", "MADDPG", s) for s in (100_000, 200_000)]
                             + [("diff", "PP-N4-v0", "ATOC", "MADDPG")]
                             + [("final@", "PP-N4-v0", lab, 50_000) for lab in PP_N4_100K]
                             + [("diff@", "PP-N4-v0", "IS", "MADDPG", 50_000)]
@@ -130,8 +134,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final@", "TJ-N3-v0", "IS (no attention)", 50_000), ("diff@", "TJ-N3-v0", "IS", "IS (no attention)", 50_000),
            ("diff@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000), ("early@", "TJ-N3-v0", "IS (no attention)", "MADDPG", 50_000)]
         + [("final", "PP-N4-v0", lab) for lab in ("IS (H=3)", "IS (H=7)", "IS (no attention)")]
-        + [("final@", "PP-N4-v0", lab, 100_000) for lab in PP_N4_200K] + [("final", "PP-N4-v0", lab) for lab in PP_N4_200K]
-        + [("diff@", "PP-N4-v0", "IS", "MADDPG", 100_000)]
+        + [("final@", "PP-N4-v0", lab, 100_000) for lab in PP_N4_200K] + [("final@", "PP-N4-v0", lab, 200_000) for lab in PP_N4_200K] + [("final", "PP-N4-v0", lab) for lab in PP_N4_300K]
+        + [("diff@", "PP-N4-v0", "IS", "MADDPG", s) for s in (100_000, 200_000)]
         + [("diff", "PP-N4-v0", "IS (H=7)", "MADDPG")] + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff", "PP-N4-v0", "IS", "MADDPG")]
         + [("final@", "PP-N4-v0", "IS (H=3)", 50_000), ("diff@", "PP-N4-v0", "IS (H=3)", "MADDPG", 50_000)]
@@ -282,7 +286,7 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
         s0, e0 = score_matrices(d, SIX, refs)
         return r0, probability_of_improvement(s0["IS"][:, [e0.index("PP-N4-v0")]], s0["MADDPG"][:, [e0.index("PP-N4-v0")]])
 
-    (m0, pm), (b0, pb) = without(PP_N4_MADDPG_200K), without(PP_N4_MADDPG_200K, PP_N4_IS_200K)
+    (m0, pm), (b0, pb) = without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K), without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K, PP_N4_IS_200K)
     assert m0.low > 0.5 and b0.low > 0.5
     assert (f"the probability over MADDPG was {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], an interval above 0.5, and with both "
             f"stored replicates {b0.probability:.2f} [{b0.low:.2f}, {b0.high:.2f}], the IQMs the same each time") in bullet
@@ -316,7 +320,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     random = reference_returns("PP-N4-v0")["random"]
     longest = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])  # a seed's longest run only
     ends = longest[longest["label"].isin(SIX)].groupby("label")["step"].max()
-    assert set(ends.items()) == {(lab, 200_000 if lab in PP_N4_200K else 100_000) for lab in PP_N4_100K}
+    assert set(ends.items()) == {(lab, 300_000 if lab in PP_N4_300K else 200_000 if lab in PP_N4_200K else 100_000) for lab in PP_N4_100K}
     d = longest[longest["step"] <= 100_000]  # this bullet: the panel up to the 100,000 steps all six reached
     means = d.groupby(["label", "step"])["eval_return"].mean()
     above = means[means > random]
@@ -627,7 +631,7 @@ def test_the_rerun_page_says_which_retrained_runs_repeat_the_stored_ones(short_r
 
 def test_the_fig3_page_lists_the_stored_runs_per_setting_and_budget(short_runs):
     """book/experiments/fig3.md's table "What is stored": per setting, the schemes stored with 5 seeds
-    at 50,000, 100,000 and 200,000 steps, as the stored runs give them."""
+    at 50,000, 100,000, 200,000 and 300,000 steps, as the stored runs give them."""
     from is_core.report import FIG3_ENVS
 
     def cell(labels: set) -> str:
@@ -647,7 +651,7 @@ def test_the_fig3_page_lists_the_stored_runs_per_setting_and_budget(short_runs):
              "CN-N3-v0": "CN $N=3$ (d)", "TJ-N3-v0": "TJ $N=3$ (e)", "TJ-N4-v0": "TJ $N=4$ (f)"}
     for env in FIG3_ENVS:
         e = ends[ends["env"] == env]
-        row = "| " + " | ".join([names[env]] + [cell(set(e[e["end"] >= steps]["label"])) for steps in (50_000, 100_000, 200_000)]) + " |"
+        row = "| " + " | ".join([names[env]] + [cell(set(e[e["end"] >= steps]["label"])) for steps in (50_000, 100_000, 200_000, 300_000)]) + " |"
         assert row in text, f"book/experiments/fig3.md should list {env} as: {row}"
 
 
@@ -680,10 +684,13 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
-    assert pp4.index[pp4["trend"] == "rising"].tolist() == list(PP_N4_200K) and (pp4.loc[list(PP_N4_200K), "steps"] == 200_000).all()
+    assert pp4.index[pp4["trend"] == "rising"].tolist() == list(PP_N4_200K) and (pp4.loc[list(PP_N4_200K), "steps"] >= 200_000).all()
     assert (pp4.drop(index=list(PP_N4_200K))["steps"] == 100_000).all()
-    assert (f"MADDPG and IS are rising by this rule, read at 200,000 steps, the two schemes stored that long there: "
-            f"MADDPG {pp4.loc['MADDPG', 'gain']} and IS {pp4.loc['IS', 'gain']} over their second half") in bullet
+    assert (pp4.loc["MADDPG", "steps"], pp4.loc["IS", "steps"]) == (300_000, 200_000)
+    at200 = trend_table(short_runs[short_runs["run"] == PP_N4_MADDPG_200K], envs=["PP-N4-v0"]).set_index("scheme")
+    assert (f"MADDPG and IS are rising by this rule, MADDPG read at 300,000 steps and IS at 200,000, the two schemes stored past "
+            f"100,000 steps there: MADDPG {pp4.loc['MADDPG', 'gain']} and IS {pp4.loc['IS', 'gain']} over their second half "
+            f"(MADDPG {at200.loc['MADDPG', 'gain']} over the second half of its 200,000-step run)") in bullet
     stored = short_runs[short_runs["run"].isin([PP_N4_IS_100K, PP_N4_MADDPG_100K])]
     replicate = trend_table(stored, envs=["PP-N4-v0"]).set_index("scheme")
     assert (f"(their stored 100,000-step replicates rose MADDPG {replicate.loc['MADDPG', 'gain']} and IS "
@@ -903,7 +910,7 @@ def test_the_fig3_cost_tables_job_times_are_the_runs_own_training_wall_times(set
     env, steps = f"{m[1]}-N{m[2]}-v0", int(m[3].replace(",", ""))
     names = runs.split(" (")[0]
     labels = list(SIX) if names == "all six" else names.split(", ")
-    start = 50_000 if "continued from 50,000" in runs else None
+    start = 50_000 if "continued from 50,000" in runs else 200_000 if "continued from 200,000" in runs else None
 
     from is_core.shards import shard_seeds
 
@@ -921,8 +928,11 @@ def test_the_fig3_cost_tables_job_times_are_the_runs_own_training_wall_times(set
     if job.endswith(" h in all"):
         assert float(job.split()[0]) == round(sum(sum(walls(lab)) for lab in labels) / 3600, 1)
         return
-    seconds = [int(s.removesuffix(" s").replace(",", "")) for s in job.split(", ")]
     logged = [w for lab in labels for w in walls(lab)]  # a run merged from shards: one job time per shard
+    if job.endswith(" s logged"):  # a job in two parts (stopped and resumed): the training wall time its run logged
+        assert len(logged) == 1 and int(job.split()[0].replace(",", "")) == round(logged[0]), (labels, job, logged)
+        return
+    seconds = [int(s.removesuffix(" s").replace(",", "")) for s in job.split(", ")]
     assert len(seconds) == len(logged)
     for quoted, w in zip(seconds, logged):
         assert 1.0 <= quoted / w <= 1.025, (labels, quoted, w)
@@ -1256,8 +1266,11 @@ def test_the_pp_n4_bullet_quotes_maddpg_at_200k_as_its_run_gives_it(short_runs):
     from is_core.train import reference_returns
 
     d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    assert set(d[d["label"] == "MADDPG"]["run"]) == {PP_N4_MADDPG_300K}  # continued from the 200,000-step run: its first 200,000 steps
+    d = d[d["step"] <= 200_000]
     g = d[d["label"] == "MADDPG"]
-    assert set(g["run"]) == {PP_N4_MADDPG_200K} and g["step"].max() == 200_000
+    assert g["step"].max() == 200_000 and g.drop(columns=["run", "total_steps"]).reset_index(drop=True).equals(
+        short_runs[short_runs["run"] == PP_N4_MADDPG_200K].drop(columns=["run", "total_steps"]).reset_index(drop=True))
     ref = reference_returns("PP-N4-v0")
     x = report.final_per_seed(d, "PP-N4-v0", "MADDPG")
     finals = ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}"
@@ -1276,10 +1289,50 @@ def test_the_pp_n4_bullet_quotes_maddpg_at_200k_as_its_run_gives_it(short_runs):
     from is_core.experiments import mean_ci95
 
     _, lo, _ = mean_ci95(list(x))
-    assert lo < ref["random"] and f"MADDPG does not, by {ref['random'] - lo:.1f} at its interval's lower end ({report.quote(x)}" in text
+    assert lo < ref["random"] and f"MADDPG did not, by {ref['random'] - lo:.1f} at its interval's lower end ({report.quote(x)}" in text
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     assert (f"MADDPG {report.quote(x)}, its interval reaching below random actions: every seed passed a return of 30 at some "
             f"evaluation (between {min(passed):,} and {max(passed):,} steps) but only seed 4 stayed far above random actions") in fig3
+
+
+def test_the_pp_n4_bullets_quote_maddpg_at_300k_as_its_run_gives_it(short_runs):
+    """reproduction.md's "At 300,000 steps (MADDPG)" bullet, the bar and fig3.md: PP N=4's MADDPG read from its 300,000-step
+    run (continued from the 200,000-step run, whose every logged number its first 200,000 steps repeat): each seed's final
+    performance, the share of the span, the 250,000-step reading, the seed mean, each seed's last evaluation below 30, the
+    critics' mean Q, and how far its interval's lower end is above random actions'."""
+    from is_core.experiments import mean_ci95
+    from is_core.train import reference_returns
+
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    g = d[d["label"] == "MADDPG"]
+    assert set(g["run"]) == {PP_N4_MADDPG_300K} and g["step"].max() == 300_000
+    from is_core.runs import load_metrics
+
+    old = load_metrics(BOOK / "results" / PP_N4_MADDPG_200K)
+    new = load_metrics(BOOK / "results" / PP_N4_MADDPG_300K)
+    assert new[new["step"] <= 200_000].reset_index(drop=True).equals(old), "its first 200,000 steps are the 200,000-step run's"
+    ref = reference_returns("PP-N4-v0")
+    x = report.final_per_seed(d, "PP-N4-v0", "MADDPG")
+    share = (x.mean() - ref["random"]) / (ref["heuristic"] - ref["random"])
+    _, lo, _ = mean_ci95(list(x))
+    assert x.min() > 10 * ref["random"] and lo > ref["random"]
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    finals = ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}"
+    at250 = report.quote(report.final_per_seed(d[d["step"] <= 250_000], "PP-N4-v0", "MADDPG"))
+    curves = g.pivot(index="step", columns="seed", values="eval_return")
+    mean = curves.mean(axis=1)
+    assert (f"MADDPG ends at {report.quote(x)}, every seed far above random actions (final performance {finals}) and the mean a "
+            f"little over half of the way from random actions to the heuristic ({share:.2f} of that span); it read {at250} at "
+            f"250,000 steps, and its seed mean ends at {mean.loc[300_000]:.2f} (highest at {mean.idxmax():,} steps, {mean.max():.2f})") in text
+    assert 0.5 < share < 0.6
+    last_below = [int(c[c < 30].index.max()) for _, c in curves.items()]
+    assert ("each evaluated below a return of 30 for the last time at " + ", ".join(f"{s:,}" for s in last_below[:-1])
+            + f" and {last_below[-1]:,} steps (seeds 0 to 4)") in text
+    assert f"Its critics' mean $Q$ rose to {g[g['step'] == 300_000]['q_mean'].mean():.2f} at 300,000" in text
+    assert f"at 300,000 steps MADDPG passes it too ({report.quote(x)}, its lower end {lo - ref['random']:.1f} above random actions')" in text
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert (f"MADDPG {report.quote(x)}, every one of its seeds far above random actions (final performance {x.min():.1f} to "
+            f"{x.max():.1f}), {share:.2f} of the way from random actions to the heuristic") in fig3
 
 
 def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(short_runs):
@@ -1314,7 +1367,7 @@ def test_the_pages_quote_pp_n4_maddpgs_stored_100k_run_beside_its_200k_replicate
     d = short_runs[short_runs["env"] == "PP-N4-v0"]
     from is_core.experiments import longest_run
 
-    assert longest_run(d, "MADDPG").loc["PP-N4-v0"] == PP_N4_MADDPG_200K
+    assert longest_run(d, "MADDPG").loc["PP-N4-v0"] == PP_N4_MADDPG_300K
     stored = d[d["run"] == PP_N4_MADDPG_100K]
     first = d[(d["run"] == PP_N4_MADDPG_50K)].set_index(["seed", "step"])["eval_return"]
     assert (stored[stored["step"] <= 50_000].set_index(["seed", "step"])["eval_return"] == first).all()  # continued, so the same

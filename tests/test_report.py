@@ -347,3 +347,27 @@ def test_retrain_pairs_counts_the_seeds_a_longer_run_repeated_and_compares_at_th
     longest = pd.concat([longest, longest[longest["step"] == 8000].assign(step=16000)], ignore_index=True)
     both = retrain_pairs(pd.concat([short, long, longest], ignore_index=True))
     assert sorted(zip(both["budget"], both["same_seeds"])) == [(4000, 0), (4000, 2), (8000, 0)]
+
+
+def test_retrain_pairs_counts_a_retrain_and_its_own_continuation_once():
+    """A stored run, its retrain, and the retrain continued to a longer budget (the same numbers up
+    to the retrain's budget): against the stored run the two longer runs are one pair (the shorter
+    one's), and the continuation is paired with the retrain it continued, every seed the same."""
+    from is_core.report import retrain_pairs
+
+    def run(name, levels, steps):
+        df = runs({"IS": levels}, steps=steps)
+        return df.assign(run=name, recipe="short", critic_loss=1.0, q_mean=2.0, actor_loss=-1.0)
+
+    stored = run("stored", [4.0, 8.0, 6.0], (1000, 2000, 3000, 4000))
+    retrain = run("retrain", [4.0, 8.0, 6.0], (1000, 2000, 3000, 4000, 5000, 6000, 7000, 8000))
+    retrain["eval_return"] += retrain["seed"] * 0.5 + 0.25  # every seed parted from the stored run
+    tail = retrain[retrain["step"] == 8000]
+    continued = pd.concat([retrain] + [tail.assign(step=s, eval_return=tail["eval_return"] + s / 1000) for s in (9000, 10000)],
+                          ignore_index=True).assign(run="continued")
+    t = retrain_pairs(pd.concat([stored, retrain, continued], ignore_index=True))
+    assert sorted(zip(t["budget"], t["same_seeds"])) == [(4000, 0), (8000, 3)]
+    # a continuation that differs from the retrain before the stored run's budget is a pair of its own
+    other = continued.assign(run="other", eval_return=lambda d: d["eval_return"] + 1.0)
+    t = retrain_pairs(pd.concat([stored, retrain, other], ignore_index=True))
+    assert sorted(zip(t["budget"], t["same_seeds"])) == [(4000, 0), (4000, 0), (8000, 0)]
