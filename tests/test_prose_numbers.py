@@ -27,11 +27,12 @@ PP_N4_100K = SIX
 PP_N4_200K = ("MADDPG", "IS")
 #: and those stored at 300,000 steps too, continued from their 200,000-step runs' checkpoints (quoted at 300,000 steps
 #: as well; a quantity quoted at 200,000 steps is read from their first 200,000 steps, the 200,000-step runs' own)
-PP_N4_300K = ("MADDPG",)
+PP_N4_300K = ("MADDPG", "IS")
 #: PP N=4's IS: the stored 100,000-step run, and the 200,000-step run merged from two seed shards that replaced it
 #: (its first 100,000 steps a replicate of the stored run; the pages quote both)
 PP_N4_IS_100K = "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"
 PP_N4_IS_200K = "PP-N4-v0__is-H5__200000steps__seeds0-1-2-3-4__short"
+PP_N4_IS_300K = "PP-N4-v0__is-H5__300000steps__seeds0-1-2-3-4__short"
 #: and PP N=4's MADDPG: the stored 100,000-step run (continued from the 50,000-step one) and the 200,000-step run,
 #: its five seeds stacked, trained from the start, that replaced both (a replicate; the pages quote the stored runs too)
 PP_N4_MADDPG_50K = "PP-N4-v0__maddpg__50000steps__seeds0-1-2-3-4__short"
@@ -286,7 +287,7 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
         s0, e0 = score_matrices(d, SIX, refs)
         return r0, probability_of_improvement(s0["IS"][:, [e0.index("PP-N4-v0")]], s0["MADDPG"][:, [e0.index("PP-N4-v0")]])
 
-    (m0, pm), (b0, pb) = without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K), without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K, PP_N4_IS_200K)
+    (m0, pm), (b0, pb) = without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K), without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K, PP_N4_IS_300K, PP_N4_IS_200K)
     assert m0.low > 0.5 and b0.low > 0.5
     assert (f"the probability over MADDPG was {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], an interval above 0.5, and with both "
             f"stored replicates {b0.probability:.2f} [{b0.low:.2f}, {b0.high:.2f}], the IQMs the same each time") in bullet
@@ -686,11 +687,11 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
     assert pp4.index[pp4["trend"] == "rising"].tolist() == list(PP_N4_200K) and (pp4.loc[list(PP_N4_200K), "steps"] >= 200_000).all()
     assert (pp4.drop(index=list(PP_N4_200K))["steps"] == 100_000).all()
-    assert (pp4.loc["MADDPG", "steps"], pp4.loc["IS", "steps"]) == (300_000, 200_000)
-    at200 = trend_table(short_runs[short_runs["run"] == PP_N4_MADDPG_200K], envs=["PP-N4-v0"]).set_index("scheme")
-    assert (f"MADDPG and IS are rising by this rule, MADDPG read at 300,000 steps and IS at 200,000, the two schemes stored past "
+    assert (pp4.loc["MADDPG", "steps"], pp4.loc["IS", "steps"]) == (300_000, 300_000)
+    at200 = trend_table(short_runs[short_runs["run"].isin([PP_N4_MADDPG_200K, PP_N4_IS_200K])], envs=["PP-N4-v0"]).set_index("scheme")
+    assert (f"MADDPG and IS are rising by this rule, read at 300,000 steps, the two schemes stored past "
             f"100,000 steps there: MADDPG {pp4.loc['MADDPG', 'gain']} and IS {pp4.loc['IS', 'gain']} over their second half "
-            f"(MADDPG {at200.loc['MADDPG', 'gain']} over the second half of its 200,000-step run)") in bullet
+            f"({at200.loc['MADDPG', 'gain']} and {at200.loc['IS', 'gain']} over the second halves of their 200,000-step runs)") in bullet
     stored = short_runs[short_runs["run"].isin([PP_N4_IS_100K, PP_N4_MADDPG_100K])]
     replicate = trend_table(stored, envs=["PP-N4-v0"]).set_index("scheme")
     assert (f"(their stored 100,000-step replicates rose MADDPG {replicate.loc['MADDPG', 'gain']} and IS "
@@ -1217,8 +1218,10 @@ def test_the_pp_n4_bullet_quotes_is_at_200k_as_its_merged_run_gives_it(short_run
     run = PP_N4_IS_200K
     assert shard_seeds(BOOK / "results" / run) == [(0, 1, 2), (3, 4)]
     d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    assert set(d[d["label"] == "IS"]["run"]) == {PP_N4_IS_300K}  # its shards continued: its first 200,000 steps are this run's
+    d = d[d["step"] <= 200_000]
     g = d[d["label"] == "IS"]
-    assert set(g["run"]) == {run} and g["step"].max() == 200_000
+    assert g["step"].max() == 200_000
     assert (d[~d["label"].isin(PP_N4_200K)].groupby("label")["step"].max() <= 100_000).all()
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     finals = report.final_by_seed(d, "PP-N4-v0", "IS")
@@ -1333,6 +1336,56 @@ def test_the_pp_n4_bullets_quote_maddpg_at_300k_as_its_run_gives_it(short_runs):
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     assert (f"MADDPG {report.quote(x)}, every one of its seeds far above random actions (final performance {x.min():.1f} to "
             f"{x.max():.1f}), {share:.2f} of the way from random actions to the heuristic") in fig3
+
+
+def test_the_pp_n4_bullets_quote_is_at_300k_as_its_merged_run_gives_it(short_runs):
+    """reproduction.md's "At 300,000 steps (MADDPG and IS)" bullet, fig3.md, fig4.md and rerun.md: PP N=4's IS read from its
+    300,000-step run, merged from its two seed shards, each continued from its 200,000-step checkpoint (the merged run's first
+    200,000 steps are the 200,000-step run's): each seed's final performance, seed 3's evaluation above the heuristic, the share
+    of the span, the 250,000-step reading, the seed mean, each seed's last evaluation below 30, the critics' mean Q; and the
+    shards' job times (the sweep's log) within 1.000-1.025x of the training wall time each logged past 200,000 steps."""
+    from is_core.runs import load_metrics
+    from is_core.shards import shard_seeds
+    from is_core.train import reference_returns
+
+    run = BOOK / "results" / PP_N4_IS_300K
+    assert shard_seeds(run) == [(0, 1, 2), (3, 4)]
+    new, old = load_metrics(run), load_metrics(BOOK / "results" / PP_N4_IS_200K)
+    assert new[new["step"] <= 200_000].reset_index(drop=True).equals(old), "its first 200,000 steps are the 200,000-step run's"
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    g = d[d["label"] == "IS"]
+    assert set(g["run"]) == {PP_N4_IS_300K} and g["step"].max() == 300_000
+    ref = reference_returns("PP-N4-v0")
+    x = report.final_per_seed(d, "PP-N4-v0", "IS")
+    share = (x.mean() - ref["random"]) / (ref["heuristic"] - ref["random"])
+    curves = g.pivot(index="step", columns="seed", values="eval_return")
+    mean = curves.mean(axis=1)
+    top = curves[3]
+    above = top[top > ref["heuristic"]]
+    assert x.min() > 10 * ref["random"] and 0 < ref["heuristic"] - x[3] < 6 and (curves.drop(columns=3) < ref["heuristic"]).all().all()
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    finals = ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}"
+    at250 = report.quote(report.final_per_seed(d[d["step"] <= 250_000], "PP-N4-v0", "IS"))
+    assert mean.idxmax() == 300_000
+    assert (f"IS ends at {report.quote(x)}, every seed far above random actions (final performance {finals}; seed 3's "
+            f"within 6 of the heuristic's 290.4, and above it at {WORDS[len(above)]} of that seed's evaluations, the first at "
+            f"{above.index[0]:,} steps, {above.iloc[0]:.1f}) "
+            f"and the mean {share:.2f} of the way from random actions to the heuristic; it read {at250} at 250,000 steps, and its "
+            f"seed mean ends at {mean.loc[300_000]:.2f}, its highest.") in text
+    last_below = [int(c[c < 30].index.max()) for _, c in curves.items()]
+    assert max(last_below) == 142_500 and (f"No seed of IS evaluated below a return of 30 after 142,500 steps (the last times at "
+                                           + ", ".join(f"{s:,}" for s in last_below[:-1]) + f" and {last_below[-1]:,} steps, seeds 0 to 4)") in text
+    assert f"its critics' mean $Q$ rose to {g[g['step'] == 300_000]['q_mean'].mean():.2f} at 300,000" in text
+    assert f"and IS stays above it ({report.quote(x)})" in text
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert f"IS {report.quote(x)} (final performance {x.min():.1f} to {x.max():.1f}, {share:.2f} of the way)" in fig3
+    fig4 = " ".join((BOOK / "experiments" / "fig4.md").read_text().split())
+    assert f"and {report.quote(x)} at 300,000; from its 300,000-step run" in fig4
+    walls = [new[(new["seed"] == min(part))].set_index("step")["wall_time_s"] for part in shard_seeds(run)]
+    jobs = (4_142, 3_159)  # the sweep's log, each shard continued from 200,000 steps
+    assert all(1.0 <= j / (w[300_000] - w[200_000]) <= 1.025 for j, w in zip(jobs, walls))
+    rerun = " ".join((BOOK / "rerun.md").read_text().split())
+    assert f"merged again, the first merged run continued so: {jobs[0]:,} s and {jobs[1]:,} s against the dry run's 0.99 h and 0.66 h" in rerun
 
 
 def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(short_runs):
