@@ -808,6 +808,33 @@ def test_the_rerun_page_quotes_the_retrains_with_torchs_kernels_at_avx2(folder, 
     assert "it repeats all five seeds of the stored run bit for bit" in text
 
 
+def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_the_short_recipes_is_on_pp_n4_and_pp_n2():
+    """book/beyond_the_paper.md: PP N=4's IS at 300,000 steps and PP N=2's at 100,000 replayed with each message ablation
+    (5 evaluation episodes per seed, the computed reproduction page's), as is_core.analysis gives them: the intact return,
+    each drop with its 95% interval, which intervals exclude zero, and the verdict the claim row gives."""
+    from is_core import analysis
+    from is_core.report import beyond_paper_table
+
+    runs = [PP_N4_IS_300K, "PP-N2-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]
+    ablation = analysis.ablation_summary(analysis.message_ablation(BOOK / "results", runs, 5))
+    text = " ".join((BOOK / "beyond_the_paper.md").read_text().split())
+    pp4 = ablation[ablation["env"] == "PP-N4-v0"].set_index("variant")
+    assert pp4["significant"].to_dict() == {"zeroed": True, "shuffled": True, "delayed-1": False, "delayed-5": True, "true-step": True}
+    r = {v: f"{x['drop']:.1f} ({x['low']:.1f} to {x['high']:.1f}" for v, x in pp4.iterrows()}
+    assert f"intact return {pp4['intact'].iloc[0]:.1f}), the first stored run" in text
+    assert (f"zeroing its messages costs {r['zeroed'].replace('(', '(interval ')}), most of its return; shuffling them between senders costs {r['shuffled']}), "
+            f"delaying them five steps {r['delayed-5']}), one step {r['delayed-1']}, not distinguishable from zero), and sending the "
+            f"message the attention module makes from the true step in place of the imagined trajectory {r['true-step']})") in text
+    assert pp4.loc["zeroed", "drop"] > 0.5 * pp4.loc["zeroed", "intact"]  # "most of its return"
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert (f"the 300,000-step run loses {r['zeroed'].replace('(', '(interval ')}) of an intact {pp4['intact'].iloc[0]:.1f}") in repro
+    pp2 = ablation[(ablation["env"] == "PP-N2-v0") & (ablation["variant"] == "zeroed")].iloc[0]
+    assert (f"on PP $N=2$ at 100,000 steps (a drop of {pp2['drop']:.1f}, interval {pp2['low']:.1f} to {pp2['high']:.1f}, from "
+            f"{pp2['intact']:.1f})") in text
+    rows = beyond_paper_table(ablation).set_index("claim")["verdict"]
+    assert rows.to_dict() == {f"IS's receivers use the messages on {e} (zeroing them costs return)": "holds" for e in ("PP-N4-v0", "PP-N2-v0")}
+
+
 def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_stored_is_runs_give_it():
     """book/beyond_the_paper.md: the imagination accuracy and attention of the short recipe's IS runs
     whose weights are stored (the imagination notebook's own functions, 10 episodes per seed)."""
