@@ -821,7 +821,7 @@ def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_the_short_rec
     pp4 = ablation[ablation["env"] == "PP-N4-v0"].set_index("variant")
     assert pp4["significant"].to_dict() == {"zeroed": True, "shuffled": True, "delayed-1": False, "delayed-5": True, "true-step": True}
     r = {v: f"{x['drop']:.1f} ({x['low']:.1f} to {x['high']:.1f}" for v, x in pp4.iterrows()}
-    assert f"intact return {pp4['intact'].iloc[0]:.1f}), the first stored run" in text
+    assert f"intact return {pp4['intact'].iloc[0]:.1f}), whose every seed learned" in text
     assert (f"zeroing its messages costs {r['zeroed'].replace('(', '(interval ')}), most of its return; shuffling them between senders costs {r['shuffled']}), "
             f"delaying them five steps {r['delayed-5']}), one step {r['delayed-1']}, not distinguishable from zero), and sending the "
             f"message the attention module makes from the true step in place of the imagined trajectory {r['true-step']})") in text
