@@ -1534,3 +1534,25 @@ def test_the_pp_n4_verdicts_bullet_quotes_atoc_against_maddpg_between_the_stored
     repro = " ".join((BOOK / "reproduction.md").read_text().split())
     assert f"the stored 50,000-step run gave {report.quote_difference(atoc, maddpg)} against the stored MADDPG run" in repro
 
+
+
+def test_the_performance_page_quotes_pp_n4s_300k_continuations_cpu_seconds():
+    """book/performance.md: the CPU seconds of PP N=4's MADDPG from the start to 200,000 steps and of its and IS's
+    shards' continuations to 300,000 (each process's cpu_time_s at its last step, less that at 200,000), and their
+    ratios to the dry run's prices (quoted with them)."""
+    from is_core.runs import load_metrics
+    from is_core.shards import shard_seeds
+
+    def cpu(run, seed, start=None):
+        m = load_metrics(BOOK / "results" / run)
+        m = m[m["seed"] == seed].set_index("step")["cpu_time_s"]
+        return m[m.index.max()] - (m[start] if start else 0.0)
+
+    text = " ".join((BOOK / "performance.md").read_text().split())
+    from_start, cont = cpu(PP_N4_MADDPG_200K, 0), cpu(PP_N4_MADDPG_300K, 0, 200_000)
+    shards = [cpu(PP_N4_IS_300K, min(part), 200_000) for part in shard_seeds(BOOK / "results" / PP_N4_IS_300K)]
+    assert (f"to 200,000 steps in {from_start:,.0f} CPU seconds against a price of 1.73 h ({from_start / 3600 / 1.73:.2f}x), its "
+            f"continuation to 300,000 steps (`short-300k`) took {cont:,.0f} CPU seconds against 0.83 h, priced high "
+            f"({cont / 3600 / 0.83:.2f}x)") in text
+    assert (f"took {shards[0]:,.0f} and {shards[1]:,.0f} CPU seconds against 0.99 h and 0.66 h ({shards[0] / 3600 / 0.99:.2f}x and "
+            f"{shards[1] / 3600 / 0.66:.2f}x;") in text
