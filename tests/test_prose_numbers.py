@@ -41,6 +41,10 @@ PP_N4_MADDPG_200K = "PP-N4-v0__maddpg__200000steps__seeds0-1-2-3-4__short"
 PP_N4_MADDPG_300K = "PP-N4-v0__maddpg__300000steps__seeds0-1-2-3-4__short"
 #: the schemes stored at 100,000 steps on PP N=2 (quoted at 100,000 and at 50,000 steps)
 PP_N2_100K = SIX
+#: and those stored at 200,000 steps too (quoted at 200,000 steps as well; their first 100,000 steps repeat the
+#: stored 100,000-step runs bit for bit)
+PP_N2_200K = ("MADDPG",)
+PP_N2_MADDPG_200K = "PP-N2-v0__maddpg__200000steps__seeds0-1-2-3-4__short"
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
@@ -56,7 +60,8 @@ TJ_N4_100K = SIX
 #: continued to a longer budget, quoted also at the budget the others reached)
 QUOTED: dict[str, list[tuple]] = {
     "reproduction.md": (
-        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX]
+        [("final", e, lab) if (e, lab) not in {("PP-N2-v0", x) for x in PP_N2_200K} else ("final@", e, lab, 100_000)
+         for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX] + [("final", "PP-N2-v0", lab) for lab in PP_N2_200K]
         + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
         + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
         + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
@@ -147,7 +152,8 @@ QUOTED: dict[str, list[tuple]] = {
     ),
     "experiments/fig5.md": [("final", "PP-N3-v0", "IS")],
     "experiments/fig6.md": (
-        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
+        [("final", e, lab) if (e, lab) not in {("PP-N2-v0", x) for x in PP_N2_200K} else ("final@", e, lab, 100_000)
+         for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
         + [("final@", "PP-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N3-v0", "IS", "MADDPG", 50_000)]
         + [q for e in ("PP-N2-v0", "PP-N3-v0") for q in (("final@", e, "MADDPG-p", 50_000), ("diff@", e, "IS", "MADDPG-p", 50_000),
@@ -663,6 +669,10 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     t = trend_table(short_runs[short_runs["label"].isin(SIX)])
     text = (BOOK / "reproduction.md").read_text()
     bullet = next(line for line in text.splitlines() if line.startswith("- **Are the curves still rising?**"))
+    t2 = t.set_index(["setting", "scheme"]).loc["PP-N2-v0"]
+    assert t2.loc["MADDPG", "steps"] == 200_000 and t2.loc["MADDPG", "trend"] == "rising"
+    assert f"PP $N=2$'s MADDPG, stored at 200,000 steps too, rose by {t2.loc['MADDPG', 'gain']} over the second half of that run" in bullet
+    t = trend_table(short_runs[short_runs["label"].isin(SIX) & (short_runs["run"] != PP_N2_MADDPG_200K)])  # the 100,000-step runs
     pp = t[t["setting"].isin(["PP-N2-v0", "PP-N3-v0"])]
     assert len(pp) == 12 and (pp["trend"] == "rising").all()
     names = {"PP-N2-v0": "PP $N=2$", "PP-N3-v0": "PP $N=3$"}
@@ -677,6 +687,7 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     lo2, hi2 = pp2.loc[pp2["mean"].idxmin()], pp2.loc[pp2["mean"].idxmax()]
     assert (lo2["scheme"], hi2["scheme"], lo2["mean"] > 26) == ("DIAL", "MADDPG", True)
     d2 = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N2-v0"])
+    d2 = d2[d2["step"] <= 100_000]
     tripled = report.final_per_seed(d2, "PP-N2-v0", "MADDPG").mean() / report.final_per_seed(
         d2[d2["step"] <= 50_000], "PP-N2-v0", "MADDPG").mean()
     assert 2.5 < tripled < 3.0, f"MADDPG on PP N=2 grew {tripled:.2f}x from 50,000 to 100,000 steps ('nearly tripled')"
