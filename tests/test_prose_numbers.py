@@ -1370,6 +1370,11 @@ def test_the_pp_n4_bullets_quote_maddpg_at_300k_as_its_run_gives_it(short_runs):
     assert ("each evaluated below a return of 30 for the last time at " + ", ".join(f"{s:,}" for s in last_below[:-1])
             + f" and {last_below[-1]:,} steps (seeds 0 to 4)") in text
     assert f"Its critics' mean $Q$ rose to {g[g['step'] == 300_000]['q_mean'].mean():.2f} at 300,000" in text
+    is_first = first_past_30(d[d["label"] == "IS"].pivot(index="step", columns="seed", values="eval_return"))
+    first = first_past_30(curves)
+    late = sorted(s for s in first.values() if s > max(is_first.values()))
+    assert len(late) == 3 and (f"three of whose seeds took off after every seed of IS had (first passing a return of 30 at "
+                               f"{late[0]:,}-{late[-1]:,} steps, IS's at {min(is_first.values()):,}-{max(is_first.values()):,})") in text
     assert f"at 300,000 steps MADDPG passes it too ({report.quote(x)}, its lower end {lo - ref['random']:.1f} above random actions')" in text
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     assert (f"MADDPG {report.quote(x)}, every one of its seeds far above random actions (final performance {x.min():.1f} to "
