@@ -10,6 +10,10 @@ evaluation episodes, so the drop ``intact - ablated`` is paired per seed.
 Imagined-trajectory accuracy (:func:`imagination_accuracy`): on recorded evaluation episodes, the
 error of the imagined observation and action ``k`` steps ahead against what the agent then
 observed and did, over the error of "stand still" (predicting ``o_{t+k} = o_t``, ``a_{t+k} = a_t``).
+
+Cross-evaluation (:func:`cross_evaluation`): a run's trained policies played on tasks other than
+their own (same observation and action shapes), e.g. the fully and the partially observable PP
+N=3 policies each on the other's task: does a policy's return come with its task or with it?
 """
 from __future__ import annotations
 
@@ -222,6 +226,43 @@ def stored_runs(results: str | Path, envs: Sequence[str], schemes: Sequence[str]
                 and (recipes is None or recipe_name(cfg) in recipes) and (run / "weights.pt").exists():
             found.append((list(envs).index(cfg.env), list(schemes).index(cfg.scheme), run.name))
     return [name for *_, name in sorted(found)]
+
+
+def cross_evaluation(results: str | Path, runs: Sequence[str], envs: Sequence[str], episodes: int = 5,
+                     eval_seed: int | None = None) -> pd.DataFrame:
+    """Each run folder of ``runs`` (its final weights, :func:`~is_core.train.load_learner`) evaluated
+    deterministically on each task of ``envs``, every seed on the same episodes (``eval_seed``, default
+    the run's own): columns ``run, trained_on, evaluated_on, seed, eval_return``. A task whose
+    observation or action shape differs from the run's own is refused (the policy could not read it)."""
+    from . import envs as env_registry
+    from .experiments import resolve_results
+    from .train import evaluate, load_learner
+
+    rows = []
+    root = resolve_results(results)
+    for run in runs:
+        learner, cfg = load_learner(root / run)
+        own = env_registry.make(cfg.env, 1)
+        for env_id in envs:
+            other = env_registry.make(env_id, 1)
+            shapes = ((own.n_agents, own.obs_dim, own.action_dim), (other.n_agents, other.obs_dim, other.action_dim))
+            if shapes[0] != shapes[1]:
+                raise ValueError(f"{run} was trained on {cfg.env} (agents, observation, action: {shapes[0]}); "
+                                 f"{env_id} has {shapes[1]}, which its policies cannot read")
+            ret = evaluate(learner, env_id, cfg.seeds, episodes, cfg.eval_seed if eval_seed is None else eval_seed)["return"]
+            rows += [{"run": run, "trained_on": cfg.env, "evaluated_on": env_id, "seed": s, "eval_return": float(r)}
+                     for s, r in zip(cfg.seeds, ret)]
+    return pd.DataFrame(rows)
+
+
+def cross_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """:func:`cross_evaluation` per trained-on and evaluated-on task: the mean return with its 95% Student-t
+    interval over seeds (columns ``trained_on, evaluated_on, mean, low, high, n_seeds``)."""
+    rows = []
+    for (trained, evaluated), g in df.groupby(["trained_on", "evaluated_on"], sort=False):
+        m, lo, hi = mean_ci95(g["eval_return"].tolist())
+        rows.append({"trained_on": trained, "evaluated_on": evaluated, "mean": m, "low": lo, "high": hi, "n_seeds": len(g)})
+    return pd.DataFrame(rows)
 
 
 def save_table(df: pd.DataFrame, name: str, directory: str | Path | None = None) -> Path:

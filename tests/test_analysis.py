@@ -157,3 +157,39 @@ def test_attention_over_time_keeps_the_weights_of_each_step():
     sums = df.groupby(["seed", "t"])["weight"].sum()
     assert sums.to_numpy() == pytest.approx(1.0, abs=1e-6)
     assert df.query("seed == 1 and t == 4 and k == 2")["weight"].item() == pytest.approx(float(alpha[4, 1, :, :, 2].mean()))
+
+
+def _tiny_run(root, env):
+    from is_core.experiments import run_name
+    from is_core.train import train
+
+    cfg = preset("tiny", scheme="is", seeds=(0, 1), env=env, total_steps=300, warmup_steps=200, eval_every=300,
+                 checkpoint_every=300, batch_size=16, buffer_size=1000, eval_episodes=2)
+    train(cfg, root / run_name(cfg))
+    return run_name(cfg), cfg
+
+
+def test_cross_evaluation_plays_a_runs_policies_on_its_own_task_as_evaluate_does_and_on_the_other_as_well(tmp_path):
+    from is_core.train import load_learner
+
+    run, cfg = _tiny_run(tmp_path, "PP-N3-v0")
+    df = an.cross_evaluation(tmp_path, [run], ["PP-N3-v0", "PP-N3-PO-v0"], episodes=3)
+    assert list(df.columns) == ["run", "trained_on", "evaluated_on", "seed", "eval_return"] and len(df) == 4
+    assert set(df["trained_on"]) == {"PP-N3-v0"} and df["seed"].tolist() == [0, 1, 0, 1]
+    learner, _ = load_learner(tmp_path / run)
+    for env_id in ("PP-N3-v0", "PP-N3-PO-v0"):  # each task's rows are what evaluate gives on that task, seed by seed
+        want = evaluate(learner, env_id, cfg.seeds, 3, cfg.eval_seed)["return"].tolist()
+        assert df[df["evaluated_on"] == env_id]["eval_return"].tolist() == pytest.approx(want, abs=1e-6)
+    # the partially observable task blanks far entities, so the same policy and episodes give other returns
+    own, other = (df[df["evaluated_on"] == e]["eval_return"].to_numpy() for e in ("PP-N3-v0", "PP-N3-PO-v0"))
+    assert not (own == other).all()
+    summary = an.cross_summary(df)
+    assert summary[["trained_on", "evaluated_on"]].values.tolist() == [["PP-N3-v0", "PP-N3-v0"], ["PP-N3-v0", "PP-N3-PO-v0"]]
+    assert summary["mean"].tolist() == pytest.approx([own.mean(), other.mean()]) and (summary["n_seeds"] == 2).all()
+    assert (summary["low"] <= summary["mean"]).all() and (summary["mean"] <= summary["high"]).all()
+
+
+def test_cross_evaluation_refuses_a_task_whose_observations_the_policy_cannot_read(tmp_path):
+    run, _ = _tiny_run(tmp_path, "PP-N3-v0")
+    with pytest.raises(ValueError, match=r"trained on PP-N3-v0 .* PP-N2-v0 has \(2, 22, 2\)"):
+        an.cross_evaluation(tmp_path, [run], ["PP-N2-v0"])

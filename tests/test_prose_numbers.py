@@ -44,7 +44,22 @@ PP_N2_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000 steps as well; their first 100,000 steps repeat the
 #: stored 100,000-step runs bit for bit)
 PP_N2_200K = ("MADDPG",)
-PP_N2_MADDPG_200K = "PP-N2-v0__maddpg__200000steps__seeds0-1-2-3-4__short"
+PP_N2_SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
+PP_N2_RUNS_200K = {lab: f"PP-N2-v0__{PP_N2_SLUGS[lab]}__200000steps__seeds0-1-2-3-4__short" for lab in PP_N2_200K}
+PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
+
+
+def pp_n2_at_100k(quantities: list[tuple]) -> list[tuple]:
+    """A page's PP N=2 quantities read at 100,000 steps: a final performance of a scheme stored at 200,000 steps too,
+    or a difference between two such schemes, becomes the same quantity from the evaluations up to 100,000 steps
+    (the budget every PP N=2 scheme reached); the 200,000-step ones are listed on their own."""
+    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] == "PP-N2-v0"
+            and all(lab in PP_N2_200K for lab in q[2:]) else q for q in quantities]
+
+
+#: the PP N=2 differences the 200,000-step bullet quotes: each scheme stored there minus MADDPG, IS minus each
+PP_N2_DIFFS_200K = ([("diff", "PP-N2-v0", a, "MADDPG") for a in PP_N2_200K if a != "MADDPG"]
+                    + [("diff", "PP-N2-v0", "IS", b) for b in PP_N2_200K if b not in ("IS", "MADDPG") and "IS" in PP_N2_200K])
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
@@ -59,9 +74,8 @@ TJ_N4_100K = SIX
 #: ("diff@", env, a, b, steps) the same as "final" and "diff" from the evaluations up to ``steps`` only (a run
 #: continued to a longer budget, quoted also at the budget the others reached)
 QUOTED: dict[str, list[tuple]] = {
-    "reproduction.md": (
-        [("final", e, lab) if (e, lab) not in {("PP-N2-v0", x) for x in PP_N2_200K} else ("final@", e, lab, 100_000)
-         for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX] + [("final", "PP-N2-v0", lab) for lab in PP_N2_200K]
+    "reproduction.md": pp_n2_at_100k(
+        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX]
         + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
         + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
         + [("final", e, "MADDPG-p") for e in ("PP-N2-v0", "PP-N3-v0")]
@@ -111,7 +125,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000),
            ("diff", "PP-N4-v0", "IS", "IS (H=7)")] + [("diff@", "PP-N4-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
-    ),
+    ) + [("final", "PP-N2-v0", lab) for lab in PP_N2_200K] + PP_N2_DIFFS_200K,
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
                             + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
@@ -151,9 +165,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000)]
     ),
     "experiments/fig5.md": [("final", "PP-N3-v0", "IS")],
-    "experiments/fig6.md": (
-        [("final", e, lab) if (e, lab) not in {("PP-N2-v0", x) for x in PP_N2_200K} else ("final@", e, lab, 100_000)
-         for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
+    "experiments/fig6.md": pp_n2_at_100k(
+        [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
         + [("final@", "PP-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N3-v0", "IS", "MADDPG", 50_000)]
         + [q for e in ("PP-N2-v0", "PP-N3-v0") for q in (("final@", e, "MADDPG-p", 50_000), ("diff@", e, "IS", "MADDPG-p", 50_000),
@@ -1572,3 +1585,33 @@ def test_the_performance_page_quotes_pp_n4s_300k_continuations_cpu_seconds():
             f"({cont / 3600 / 0.83:.2f}x)") in text
     assert (f"took {shards[0]:,.0f} and {shards[1]:,.0f} CPU seconds against 0.99 h and 0.66 h ({shards[0] / 3600 / 0.99:.2f}x and "
             f"{shards[1] / 3600 / 0.66:.2f}x;") in text
+
+
+def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_messages_drops():
+    """Table 1's beyond-the-paper paragraph (and the reproduction page's Table 1 bullet): the two stored 100,000-step IS
+    runs played on both tasks (is_core.analysis.cross_evaluation) and with their messages zeroed or shuffled, 10 evaluation
+    episodes per seed as the Table 1 notebook plays them."""
+    from is_core import analysis
+
+    runs = ["PP-N3-v0__is-H5__100000steps__seeds0-1-2-3-4__short", "PP-N3-PO-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]
+    envs = ["PP-N3-v0", "PP-N3-PO-v0"]
+
+    def q(m, lo, hi):
+        return f"{m:.1f} [{lo:.1f}, {hi:.1f}]"
+
+    cross = analysis.cross_summary(analysis.cross_evaluation(BOOK / "results", runs, envs, 10)).set_index(["trained_on", "evaluated_on"])
+    c = {k: q(*cross.loc[k, ["mean", "low", "high"]]) for k in cross.index}
+    drops = analysis.ablation_summary(analysis.message_ablation(BOOK / "results", runs, 10)).set_index(["env", "variant"])
+    d = {k: q(*drops.loc[k, ["drop", "low", "high"]]) for k in drops.index}
+    table1 = (BOOK / "experiments" / "table1.md").read_text()
+    assert (f"the fully observable ones fall from {c['PP-N3-v0', 'PP-N3-v0']} on their own task to {c['PP-N3-v0', 'PP-N3-PO-v0']}, "
+            f"and the partially observable ones from {c['PP-N3-PO-v0', 'PP-N3-PO-v0']} to {c['PP-N3-PO-v0', 'PP-N3-v0']} when they see everything") in table1
+    # neither case's policies keep their return on the other's task: each falls below half of it
+    assert all(cross.loc[(a, b), "mean"] < 0.5 * cross.loc[(a, a), "mean"] for a, b in (envs, envs[::-1]))
+    assert (f"shuffling the messages between senders costs {d['PP-N3-v0', 'shuffled']} fully and {d['PP-N3-PO-v0', 'shuffled']} partially "
+            f"observable (both intervals above zero), zeroing them {d['PP-N3-v0', 'zeroed']} and {d['PP-N3-PO-v0', 'zeroed']} (neither)") in table1
+    assert drops.loc[[(e, "shuffled") for e in envs], "low"].gt(0).all() and drops.loc[[(e, "zeroed") for e in envs], "low"].lt(0).all()
+    assert all(drops.loc[("PP-N3-PO-v0", v), "drop"] > drops.loc[("PP-N3-v0", v), "drop"] for v in ("zeroed", "shuffled"))
+    repro = (BOOK / "reproduction.md").read_text()
+    assert (f"the fully observable ones ending at {c['PP-N3-v0', 'PP-N3-PO-v0']} when far entities read $(0, 0)$ and the partially "
+            f"observable ones at {c['PP-N3-PO-v0', 'PP-N3-v0']} when they see everything") in repro
