@@ -229,10 +229,12 @@ def stored_runs(results: str | Path, envs: Sequence[str], schemes: Sequence[str]
 
 
 def cross_evaluation(results: str | Path, runs: Sequence[str], envs: Sequence[str], episodes: int = 5,
-                     eval_seed: int | None = None) -> pd.DataFrame:
+                     eval_seed: int | None = None, settings: dict | None = None) -> pd.DataFrame:
     """Each run folder of ``runs`` (its final weights, :func:`~is_core.train.load_learner`) evaluated
     deterministically on each task of ``envs``, every seed on the same episodes (``eval_seed``, default
-    the run's own): columns ``run, trained_on, evaluated_on, seed, eval_return``. A task whose
+    the run's own); ``settings`` replace those tasks' preset settings (``{"sensor_range": 0.25}``:
+    :func:`is_core.envs.make`'s overrides). Columns ``run, trained_on, evaluated_on, settings`` (the
+    replaced settings as ``"name=value"``, ``""`` for none) ``, seed, eval_return``. A task whose
     observation or action shape differs from the run's own is refused (the policy could not read it)."""
     from . import envs as env_registry
     from .experiments import resolve_results
@@ -240,29 +242,46 @@ def cross_evaluation(results: str | Path, runs: Sequence[str], envs: Sequence[st
 
     rows = []
     root = resolve_results(results)
+    over = dict(settings or {})
+    named = ", ".join(f"{k}={v}" for k, v in over.items())
     for run in runs:
         learner, cfg = load_learner(root / run)
         own = env_registry.make(cfg.env, 1)
         for env_id in envs:
-            other = env_registry.make(env_id, 1)
+            other = env_registry.make(env_id, 1, **over)
             shapes = ((own.n_agents, own.obs_dim, own.action_dim), (other.n_agents, other.obs_dim, other.action_dim))
             if shapes[0] != shapes[1]:
                 raise ValueError(f"{run} was trained on {cfg.env} (agents, observation, action: {shapes[0]}); "
                                  f"{env_id} has {shapes[1]}, which its policies cannot read")
-            ret = evaluate(learner, env_id, cfg.seeds, episodes, cfg.eval_seed if eval_seed is None else eval_seed)["return"]
-            rows += [{"run": run, "trained_on": cfg.env, "evaluated_on": env_id, "seed": s, "eval_return": float(r)}
-                     for s, r in zip(cfg.seeds, ret)]
+            ret = evaluate(learner, env_id, cfg.seeds, episodes, cfg.eval_seed if eval_seed is None else eval_seed,
+                           settings=over)["return"]
+            rows += [{"run": run, "trained_on": cfg.env, "evaluated_on": env_id, "settings": named, "seed": s,
+                      "eval_return": float(r)} for s, r in zip(cfg.seeds, ret)]
     return pd.DataFrame(rows)
 
 
 def cross_summary(df: pd.DataFrame) -> pd.DataFrame:
-    """:func:`cross_evaluation` per trained-on and evaluated-on task: the mean return with its 95% Student-t
-    interval over seeds (columns ``trained_on, evaluated_on, mean, low, high, n_seeds``)."""
+    """:func:`cross_evaluation` per trained-on task, evaluated-on task and settings: the mean return with its
+    95% Student-t interval over seeds (columns ``trained_on, evaluated_on, settings, mean, low, high, n_seeds``)."""
     rows = []
-    for (trained, evaluated), g in df.groupby(["trained_on", "evaluated_on"], sort=False):
+    for (trained, evaluated, named), g in df.groupby(["trained_on", "evaluated_on", "settings"], sort=False):
         m, lo, hi = mean_ci95(g["eval_return"].tolist())
-        rows.append({"trained_on": trained, "evaluated_on": evaluated, "mean": m, "low": lo, "high": hi, "n_seeds": len(g)})
+        rows.append({"trained_on": trained, "evaluated_on": evaluated, "settings": named, "mean": m, "low": lo, "high": hi,
+                     "n_seeds": len(g)})
     return pd.DataFrame(rows)
+
+
+def sensing_range_sweep(results: str | Path, runs: Sequence[str], env: str, ranges: Sequence[float],
+                        episodes: int = 5, eval_seed: int | None = None) -> pd.DataFrame:
+    """:func:`cross_evaluation` of ``runs`` on ``env`` with its sensing range replaced by each of ``ranges``
+    (predator-prey's ``sensor_range``: entities at a distance ``< range`` are seen, the rest read
+    ``(0, 0)``; the own position is always seen), summarised per run's task and range: the
+    :func:`cross_summary` columns and ``sensor_range``."""
+    frames = [cross_evaluation(results, runs, [env], episodes, eval_seed, settings={"sensor_range": float(r)}).assign(
+        sensor_range=float(r)) for r in ranges]
+    df = pd.concat(frames, ignore_index=True)
+    out = cross_summary(df)
+    return out.assign(sensor_range=[float(x.split("=", 1)[1]) for x in out["settings"]])
 
 
 def save_table(df: pd.DataFrame, name: str, directory: str | Path | None = None) -> Path:

@@ -46,14 +46,16 @@ class SeedEnvs:
     ``reset() -> obs[S, E, N, O]``; ``step(actions[S, E, N, A])`` -> stacked outputs.
     """
 
-    def __init__(self, env_id: str, seeds, num_envs: int, device, seed_offset: int = 0, same_seed: int | None = None):
+    def __init__(self, env_id: str, seeds, num_envs: int, device, seed_offset: int = 0, same_seed: int | None = None,
+                 settings: dict | None = None):
         self.seeds, self.num_envs = list(seeds), num_envs
         self._env_seeds = [same_seed if same_seed is not None else s + seed_offset for s in self.seeds]
         self.batched = envs.spec(env_id).cls.rows_independent
+        over = dict(settings or {})  # the task's preset settings replaced (envs.make's overrides), e.g. a sensing range
         if self.batched:  # one environment, a generator group per seed
-            self.envs = [envs.make(env_id, num_envs * len(self.seeds), device=device, seed=self._env_seeds)]
+            self.envs = [envs.make(env_id, num_envs * len(self.seeds), device=device, seed=self._env_seeds, **over)]
         else:
-            self.envs = [envs.make(env_id, num_envs, device=device, seed=s) for s in self._env_seeds]
+            self.envs = [envs.make(env_id, num_envs, device=device, seed=s, **over) for s in self._env_seeds]
         e = self.envs[0]
         self.n_agents, self.obs_dim, self.action_dim, self.episode_length = e.n_agents, e.obs_dim, e.action_dim, e.episode_length
         self.fixed_length = e.fixed_length

@@ -229,6 +229,35 @@ def plot_message_ablation(summary: pd.DataFrame, env: str):
     return fig
 
 
+def plot_sensing_range(summary: pd.DataFrame, trained_ranges: dict[str, float] | None = None,
+                       references: pd.DataFrame | None = None):
+    """Return against the sensing range it was evaluated with (log scale), one line per task the policies
+    were trained on (:func:`is_core.analysis.sensing_range_sweep`), with 95% intervals over seeds shaded;
+    ``trained_ranges`` (task -> its own range) marks each task's training range, ``references`` (columns
+    ``sensor_range, random, heuristic``: :func:`is_core.train.reference_returns` at each range) draws
+    random actions and the scripted heuristic given the same range. Returns the figure."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    if references is not None:
+        r = references.sort_values("sensor_range")
+        ax.plot(r["sensor_range"], r["heuristic"], color="black", ls="--", lw=1, label="scripted heuristic, same range")
+        ax.plot(r["sensor_range"], r["random"], color="gray", ls=":", lw=1, label="random actions")
+    for j, (trained, g) in enumerate(summary.groupby("trained_on", sort=False)):
+        g = g.sort_values("sensor_range")
+        ax.plot(g["sensor_range"], g["mean"], marker="o", color=f"C{j}", label=f"trained on {trained}")
+        ax.fill_between(g["sensor_range"], g["low"], g["high"], color=f"C{j}", alpha=0.2)
+        if trained_ranges and trained in trained_ranges:
+            ax.axvline(trained_ranges[trained], color=f"C{j}", ls=":", lw=1)
+    ax.set_xscale("log")
+    ax.set_xlabel("sensing range at evaluation (entities nearer are seen; log scale)")
+    ax.set_ylabel("evaluation return")
+    ax.legend(fontsize=8, frameon=False)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
 def plot_imagination_accuracy(summary: pd.DataFrame, weights: pd.DataFrame | None = None):
     """Imagined-trajectory error over the "stand still" error per imagined step ``k``, one line per
     ``run`` and quantity (:func:`is_core.analysis.accuracy_summary`), with 95% intervals; with

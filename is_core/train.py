@@ -38,7 +38,7 @@ SATURATION = 0.99
 @torch.no_grad()
 def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int, device="cpu",
              record: bool = False, *, send: Callable | None = None,
-             deliver: Callable[[torch.Tensor], torch.Tensor] | None = None) -> dict[str, Any]:
+             deliver: Callable[[torch.Tensor], torch.Tensor] | None = None, settings: dict | None = None) -> dict[str, Any]:
     """Run ``episodes`` evaluation episodes per seed with the deterministic policy.
 
     Every seed plays the same episodes (its environments are reset with ``eval_seed``).
@@ -50,10 +50,11 @@ def evaluate(learner: MADDPG, env_id: str, seeds, episodes: int, eval_seed: int,
 
     The message ablations of :mod:`is_core.analysis` replace two steps: ``send(o, a, m^{t-1},
     training=False) -> (m^t, extras)`` (default ``learner.agents.send``) and ``deliver(m^t)``, what
-    the agents receive at ``t + 1`` (default the messages themselves).
+    the agents receive at ``t + 1`` (default the messages themselves). ``settings`` replace the task's
+    preset settings (:func:`is_core.envs.make`'s overrides; :func:`is_core.analysis.cross_evaluation`).
     """
     send = learner.agents.send if send is None else send
-    ev = SeedEnvs(env_id, seeds, episodes, device, same_seed=eval_seed)
+    ev = SeedEnvs(env_id, seeds, episodes, device, same_seed=eval_seed, settings=settings)
     obs = ev.reset()
     s, e, n, _ = obs.shape
     m_dim = learner.scheme.message_dim
@@ -301,12 +302,14 @@ def train(cfg: TrainConfig, run_dir: str | Path | None = None, *, resume: bool =
 
 
 @torch.no_grad()
-def reference_returns(env_id: str, episodes: int = 10, eval_seed: int = 1_000_003, device="cpu") -> dict[str, float]:
+def reference_returns(env_id: str, episodes: int = 10, eval_seed: int = 1_000_003, device="cpu",
+                      settings: dict | None = None) -> dict[str, float]:
     """Evaluation return of uniform random actions and of the environment's scripted heuristic,
-    on the same evaluation episodes as :func:`evaluate` (reference lines for the figures)."""
+    on the same evaluation episodes as :func:`evaluate` (reference lines for the figures); ``settings``
+    replace the task's preset settings as in :func:`evaluate` (the heuristic reads the same observations)."""
     out = {}
     for name in ("random", "heuristic"):
-        env = envs.make(env_id, episodes, device=device)
+        env = envs.make(env_id, episodes, device=device, **(settings or {}))
         obs = env.reset(seed=eval_seed)
         act_gen = torch.Generator(device=device).manual_seed(eval_seed)
         total = 0.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import pandas as pd
 import pytest
 import torch
 
@@ -174,7 +175,8 @@ def test_cross_evaluation_plays_a_runs_policies_on_its_own_task_as_evaluate_does
 
     run, cfg = _tiny_run(tmp_path, "PP-N3-v0")
     df = an.cross_evaluation(tmp_path, [run], ["PP-N3-v0", "PP-N3-PO-v0"], episodes=3)
-    assert list(df.columns) == ["run", "trained_on", "evaluated_on", "seed", "eval_return"] and len(df) == 4
+    assert list(df.columns) == ["run", "trained_on", "evaluated_on", "settings", "seed", "eval_return"] and len(df) == 4
+    assert (df["settings"] == "").all()
     assert set(df["trained_on"]) == {"PP-N3-v0"} and df["seed"].tolist() == [0, 1, 0, 1]
     learner, _ = load_learner(tmp_path / run)
     for env_id in ("PP-N3-v0", "PP-N3-PO-v0"):  # each task's rows are what evaluate gives on that task, seed by seed
@@ -189,7 +191,32 @@ def test_cross_evaluation_plays_a_runs_policies_on_its_own_task_as_evaluate_does
     assert (summary["low"] <= summary["mean"]).all() and (summary["mean"] <= summary["high"]).all()
 
 
+def test_cross_evaluation_with_a_replaced_sensing_range_is_the_task_registered_with_that_range(tmp_path):
+    # PP-N3-PO-v0 is PP-N3-v0 with a sensing range of 0.5: the same policy on the same episodes returns the same
+    run, _ = _tiny_run(tmp_path, "PP-N3-v0")
+    po = an.cross_evaluation(tmp_path, [run], ["PP-N3-PO-v0"], episodes=3)
+    ranged = an.cross_evaluation(tmp_path, [run], ["PP-N3-v0"], episodes=3, settings={"sensor_range": 0.5})
+    assert ranged["settings"].tolist() == ["sensor_range=0.5"] * 2
+    assert ranged["eval_return"].tolist() == po["eval_return"].tolist()
+    full = an.cross_evaluation(tmp_path, [run], ["PP-N3-v0"], episodes=3)
+    assert ranged["eval_return"].tolist() != full["eval_return"].tolist()
+    summary = an.cross_summary(pd.concat([full, ranged]))
+    assert summary["settings"].tolist() == ["", "sensor_range=0.5"]
+    with pytest.raises(ValueError, match="unknown setting"):
+        an.cross_evaluation(tmp_path, [run], ["PP-N3-v0"], episodes=3, settings={"sensing": 0.5})
+
+
 def test_cross_evaluation_refuses_a_task_whose_observations_the_policy_cannot_read(tmp_path):
     run, _ = _tiny_run(tmp_path, "PP-N3-v0")
     with pytest.raises(ValueError, match=r"trained on PP-N3-v0 .* PP-N2-v0 has \(2, 22, 2\)"):
         an.cross_evaluation(tmp_path, [run], ["PP-N2-v0"])
+
+
+def test_the_sensing_range_sweep_is_one_cross_evaluation_per_range(tmp_path):
+    run, _ = _tiny_run(tmp_path, "PP-N3-v0")
+    sweep = an.sensing_range_sweep(tmp_path, [run], "PP-N3-v0", [0.5, 5.0], episodes=3)
+    assert sweep["sensor_range"].tolist() == [0.5, 5.0] and (sweep["n_seeds"] == 2).all()
+    po = an.cross_summary(an.cross_evaluation(tmp_path, [run], ["PP-N3-PO-v0"], episodes=3))
+    full = an.cross_summary(an.cross_evaluation(tmp_path, [run], ["PP-N3-v0"], episodes=3))
+    # a range of 0.5 is the registered partially observable task; 5 covers the square, the fully observable one
+    assert sweep["mean"].tolist() == pytest.approx([po["mean"].iloc[0], full["mean"].iloc[0]])

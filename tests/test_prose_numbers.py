@@ -1600,6 +1600,7 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
         return f"{m:.1f} [{lo:.1f}, {hi:.1f}]"
 
     cross = analysis.cross_summary(analysis.cross_evaluation(BOOK / "results", runs, envs, 10)).set_index(["trained_on", "evaluated_on"])
+    cross = cross.drop(columns="settings")
     c = {k: q(*cross.loc[k, ["mean", "low", "high"]]) for k in cross.index}
     drops = analysis.ablation_summary(analysis.message_ablation(BOOK / "results", runs, 10)).set_index(["env", "variant"])
     d = {k: q(*drops.loc[k, ["drop", "low", "high"]]) for k in drops.index}
@@ -1612,6 +1613,20 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
             f"observable (both intervals above zero), zeroing them {d['PP-N3-v0', 'zeroed']} and {d['PP-N3-PO-v0', 'zeroed']} (neither)") in table1
     assert drops.loc[[(e, "shuffled") for e in envs], "low"].gt(0).all() and drops.loc[[(e, "zeroed") for e in envs], "low"].lt(0).all()
     assert all(drops.loc[("PP-N3-PO-v0", v), "drop"] > drops.loc[("PP-N3-v0", v), "drop"] for v in ("zeroed", "shuffled"))
+    # the sensing-range sweep: the partially observable policies peak at their own range, the fully observable ones rise with it
+    sweep = analysis.sensing_range_sweep(BOOK / "results", runs, "PP-N3-v0", [0.001, 0.25, 0.5, 0.75, 1.0, 5.0], 10)
+    r = {(t, x): q(m, lo, hi) for t, x, m, lo, hi in sweep[["trained_on", "sensor_range", "mean", "low", "high"]].itertuples(index=False)}
+    assert r["PP-N3-PO-v0", 0.5] == c["PP-N3-PO-v0", "PP-N3-PO-v0"] and r["PP-N3-v0", 5.0] == c["PP-N3-v0", "PP-N3-v0"]
+    assert (f"they return {r['PP-N3-PO-v0', 0.001]} when they see only their own position (a range of 0.001) and {r['PP-N3-PO-v0', 0.25]} "
+            f"at a range of 0.25, below random actions' 9.2, and fall again past their own range, to {r['PP-N3-PO-v0', 0.75]} at 0.75 and "
+            f"{r['PP-N3-PO-v0', 1.0]} at 1.0") in table1
+    assert (f"The fully observable ones rise with the range, from {r['PP-N3-v0', 0.001]} to {r['PP-N3-v0', 0.5]} at 0.5, "
+            f"{r['PP-N3-v0', 0.75]} at 0.75 and {r['PP-N3-v0', 1.0]} at 1.0") in table1
+    po, fo = (sweep[sweep["trained_on"] == e].set_index("sensor_range")["mean"] for e in envs[::-1])
+    assert po.idxmax() == 0.5 and fo.is_monotonic_increasing and po[[0.001, 0.25]].lt(9.2).all()
+    from is_core.train import reference_returns
+    assert round(reference_returns("PP-N3-v0", settings={"sensor_range": 0.5})["heuristic"], 1) == 106.1 < po[0.5]
+    assert po[0.5] > fo[5.0]
     repro = (BOOK / "reproduction.md").read_text()
     assert (f"the fully observable ones ending at {c['PP-N3-v0', 'PP-N3-PO-v0']} when far entities read $(0, 0)$ and the partially "
             f"observable ones at {c['PP-N3-PO-v0', 'PP-N3-v0']} when they see everything") in repro
