@@ -1630,3 +1630,22 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
     repro = (BOOK / "reproduction.md").read_text()
     assert (f"the fully observable ones ending at {c['PP-N3-v0', 'PP-N3-PO-v0']} when far entities read $(0, 0)$ and the partially "
             f"observable ones at {c['PP-N3-PO-v0', 'PP-N3-v0']} when they see everything") in repro
+
+
+@pytest.mark.parametrize("label", PP_N2_200K)
+def test_pp_n2s_200k_runs_repeat_the_stored_100k_runs_over_their_first_100k_steps(label):
+    """The reproduction page says each PP N=2 run stored at 200,000 steps (trained from the start) repeats its stored
+    100,000-step run's every logged number over its first 100,000 steps, all five seeds: so the 100,000-step quotes read
+    from either are the same."""
+    from is_core.runs import load_metrics
+
+    timing = ["env_steps_per_s", "wall_time_s", "cpu_time_s"]
+    new = load_metrics(BOOK / "results" / PP_N2_RUNS_200K[label])
+    old = load_metrics(BOOK / "results" / PP_N2_RUNS_200K[label].replace("__200000steps__", "__100000steps__"))
+    assert new["step"].max() == 200_000 and old["step"].max() == 100_000
+    cut = new[new["step"] <= 100_000].drop(columns=timing).sort_values(["seed", "step"]).reset_index(drop=True)
+    ref = old.drop(columns=timing).sort_values(["seed", "step"]).reset_index(drop=True)
+    assert sorted(cut["seed"].unique()) == [0, 1, 2, 3, 4]
+    import pandas.testing
+
+    pandas.testing.assert_frame_equal(cut, ref)
