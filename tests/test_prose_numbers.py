@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from is_core import report
@@ -43,7 +44,7 @@ PP_N4_MADDPG_300K = "PP-N4-v0__maddpg__300000steps__seeds0-1-2-3-4__short"
 PP_N2_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000 steps as well; their first 100,000 steps repeat the
 #: stored 100,000-step runs bit for bit)
-PP_N2_200K = ("MADDPG",)
+PP_N2_200K = ("MADDPG", "DIAL")
 PP_N2_SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
 PP_N2_RUNS_200K = {lab: f"PP-N2-v0__{PP_N2_SLUGS[lab]}__200000steps__seeds0-1-2-3-4__short" for lab in PP_N2_200K}
 PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
@@ -683,9 +684,13 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     text = (BOOK / "reproduction.md").read_text()
     bullet = next(line for line in text.splitlines() if line.startswith("- **Are the curves still rising?**"))
     t2 = t.set_index(["setting", "scheme"]).loc["PP-N2-v0"]
-    assert t2.loc["MADDPG", "steps"] == 200_000 and t2.loc["MADDPG", "trend"] == "rising"
-    assert f"PP $N=2$'s MADDPG, stored at 200,000 steps too, rose by {t2.loc['MADDPG', 'gain']} over the second half of that run" in bullet
-    t = trend_table(short_runs[short_runs["label"].isin(SIX) & (short_runs["run"] != PP_N2_MADDPG_200K)])  # the 100,000-step runs
+    assert (t2.loc[list(PP_N2_200K), "steps"] == 200_000).all() and (t2.loc[list(PP_N2_200K), "trend"] == "rising").all()
+    assert (f"PP $N=2$'s {' and '.join(PP_N2_200K)}, stored at 200,000 steps too, rose by "
+            f"{' and '.join(t2.loc[list(PP_N2_200K), 'gain'])} over the second halves of those runs") in bullet
+    # PP N=2 read at 100,000 steps: each seed from its longest run, cut there (a 200,000-step run's first half)
+    d2 = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N2-v0"])
+    t = pd.concat([trend_table(d2[(d2["step"] <= 100_000) & d2["label"].isin(SIX)], envs=["PP-N2-v0"]),
+                   trend_table(short_runs[short_runs["label"].isin(SIX) & (short_runs["env"] != "PP-N2-v0")])], ignore_index=True)
     pp = t[t["setting"].isin(["PP-N2-v0", "PP-N3-v0"])]
     assert len(pp) == 12 and (pp["trend"] == "rising").all()
     names = {"PP-N2-v0": "PP $N=2$", "PP-N3-v0": "PP $N=3$"}
@@ -698,14 +703,14 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert f"and those of PP $N=3$ by {listed3}. " in bullet
     # the PP N=2 bullet: the smallest and the largest gain over the second half at 100,000 steps
     lo2, hi2 = pp2.loc[pp2["mean"].idxmin()], pp2.loc[pp2["mean"].idxmax()]
-    assert (lo2["scheme"], hi2["scheme"], lo2["mean"] > 26) == ("DIAL", "MADDPG", True)
-    d2 = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N2-v0"])
+    assert (lo2["scheme"], hi2["scheme"], lo2["mean"] > 24) == ("DIAL", "MADDPG", True)
     d2 = d2[d2["step"] <= 100_000]
     tripled = report.final_per_seed(d2, "PP-N2-v0", "MADDPG").mean() / report.final_per_seed(
         d2[d2["step"] <= 50_000], "PP-N2-v0", "MADDPG").mean()
     assert 2.5 < tripled < 3.0, f"MADDPG on PP N=2 grew {tripled:.2f}x from 50,000 to 100,000 steps ('nearly tripled')"
     assert f"every scheme gained from {lo2['gain']} (DIAL) to {hi2['gain']} (MADDPG, which nearly tripled)" in text
-    assert f"The 100,000-step ones of PP $N=2$ rose by {listed} over their second half, " in bullet
+    assert (f"PP $N=2$'s, read at 100,000 steps (the schemes stored at 200,000 steps too from the first half of those runs), "
+            f"rose by {listed} over their second half, ") in bullet
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
@@ -1228,9 +1233,11 @@ def test_the_reproduction_page_quotes_the_retrains_that_are_replicates(short_run
     assert f"{n.capitalize()} pairs of stored runs are replicates." in text
     assert f"All {n} intervals contain zero" in text and f"{n} pairs cannot show the intervals too wide" in text
     assert f"(all {n} would with probability {0.95 ** (len(rep) + len(at100)):.2f}, were they independent)" in text
-    # every other pair repeated all its seeds but PP N=2's DIAL (seeds 0-2)
+    # every other pair repeated all its seeds but PP N=2's DIAL (seeds 0-2): its stored 100,000-step run beside the stored
+    # 50,000-step run and beside the 200,000-step run (which repeats the 50,000-step run, all five seeds)
     rest = pairs[pairs["same_seeds"] > 0]
-    assert rest.loc[rest["same_seeds"] < rest["seeds"], ["env", "label", "same_seeds"]].values.tolist() == [["PP-N2-v0", "DIAL", 3]]
+    assert rest.loc[rest["same_seeds"] < rest["seeds"], ["env", "label", "budget", "same_seeds"]].values.tolist() == [
+        ["PP-N2-v0", "DIAL", 50_000, 3], ["PP-N2-v0", "DIAL", 100_000, 3]]
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     d = rep.set_index(["env", "label"])["difference"]
     pp = (", ".join(f"{d[('PP-N4-v0', lab)]} for {lab}" for lab in pp4[:-1]) + f" and {d[('PP-N4-v0', 'MADDPG')]} for MADDPG")
@@ -1632,20 +1639,27 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
             f"observable ones at {c['PP-N3-PO-v0', 'PP-N3-v0']} when they see everything") in repro
 
 
+#: per PP N=2 scheme stored at 200,000 steps (trained from the start): the seeds whose first 100,000 steps repeat the stored
+#: 100,000-step run's every logged number (DIAL's stored 100,000-step run was trained where torch's kernels ran AVX512, and its
+#: seeds 3 and 4 part from the AVX2 runs, book/rerun.md); every one repeats the stored 50,000-step run, all five seeds
+PP_N2_200K_REPEATS_100K = {"MADDPG": (0, 1, 2, 3, 4), "DIAL": (0, 1, 2), "IS": (0, 1, 2, 3, 4), "Comm-OA": (0, 1, 2, 3, 4)}
+
+
 @pytest.mark.parametrize("label", PP_N2_200K)
-def test_pp_n2s_200k_runs_repeat_the_stored_100k_runs_over_their_first_100k_steps(label):
-    """The reproduction page says each PP N=2 run stored at 200,000 steps (trained from the start) repeats its stored
-    100,000-step run's every logged number over its first 100,000 steps, all five seeds: so the 100,000-step quotes read
-    from either are the same."""
+def test_pp_n2s_200k_runs_repeat_the_stored_runs_over_their_first_steps(label):
+    """The pages say which stored runs each PP N=2 run stored at 200,000 steps repeats: every logged number, seed by seed,
+    of the stored 100,000-step run over its first 100,000 steps (all five seeds but DIAL's 3 and 4), and of the stored
+    50,000-step run over its first 50,000 (all five)."""
     from is_core.runs import load_metrics
 
     timing = ["env_steps_per_s", "wall_time_s", "cpu_time_s"]
     new = load_metrics(BOOK / "results" / PP_N2_RUNS_200K[label])
-    old = load_metrics(BOOK / "results" / PP_N2_RUNS_200K[label].replace("__200000steps__", "__100000steps__"))
-    assert new["step"].max() == 200_000 and old["step"].max() == 100_000
-    cut = new[new["step"] <= 100_000].drop(columns=timing).sort_values(["seed", "step"]).reset_index(drop=True)
-    ref = old.drop(columns=timing).sort_values(["seed", "step"]).reset_index(drop=True)
-    assert sorted(cut["seed"].unique()) == [0, 1, 2, 3, 4]
-    import pandas.testing
-
-    pandas.testing.assert_frame_equal(cut, ref)
+    assert new["step"].max() == 200_000
+    for steps, seeds in ((100_000, PP_N2_200K_REPEATS_100K[label]), (50_000, (0, 1, 2, 3, 4))):
+        old = load_metrics(BOOK / "results" / PP_N2_RUNS_200K[label].replace("__200000steps__", f"__{steps}steps__"))
+        assert old["step"].max() == steps
+        cols = [c for c in old.columns if c not in timing]  # the stored 50,000-step runs predate the CPU-time column
+        cut = new[new["step"] <= steps][cols]
+        same = tuple(seed for seed in range(5) if cut[cut["seed"] == seed].reset_index(drop=True).equals(
+            old[old["seed"] == seed][cols].reset_index(drop=True)))
+        assert same == seeds, f"{label}: the seeds repeating the stored {steps:,}-step run are {same}"
