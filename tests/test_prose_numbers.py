@@ -44,7 +44,7 @@ PP_N4_MADDPG_300K = "PP-N4-v0__maddpg__300000steps__seeds0-1-2-3-4__short"
 PP_N2_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000 steps as well; their first 100,000 steps repeat the
 #: stored 100,000-step runs bit for bit)
-PP_N2_200K = ("MADDPG", "DIAL")
+PP_N2_200K = ("MADDPG", "DIAL", "IS")
 PP_N2_SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
 PP_N2_RUNS_200K = {lab: f"PP-N2-v0__{PP_N2_SLUGS[lab]}__200000steps__seeds0-1-2-3-4__short" for lab in PP_N2_200K}
 PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
@@ -844,7 +844,7 @@ def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_the_short_rec
     from is_core import analysis
     from is_core.report import beyond_paper_table
 
-    runs = [PP_N4_IS_300K, "PP-N2-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]
+    runs = [PP_N4_IS_300K, PP_N2_RUNS_200K["IS"]]
     ablation = analysis.ablation_summary(analysis.message_ablation(BOOK / "results", runs, 5))
     text = " ".join((BOOK / "beyond_the_paper.md").read_text().split())
     pp4 = ablation[ablation["env"] == "PP-N4-v0"].set_index("variant")
@@ -858,7 +858,7 @@ def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_the_short_rec
     repro = " ".join((BOOK / "reproduction.md").read_text().split())
     assert (f"the 300,000-step run loses {r['zeroed'].replace('(', '(interval ')}) of an intact {pp4['intact'].iloc[0]:.1f}") in repro
     pp2 = ablation[(ablation["env"] == "PP-N2-v0") & (ablation["variant"] == "zeroed")].iloc[0]
-    assert (f"on PP $N=2$ at 100,000 steps (a drop of {pp2['drop']:.1f}, interval {pp2['low']:.1f} to {pp2['high']:.1f}, from "
+    assert (f"on PP $N=2$ at 200,000 steps (a drop of {pp2['drop']:.1f}, interval {pp2['low']:.1f} to {pp2['high']:.1f}, from "
             f"{pp2['intact']:.1f})") in text
     rows = beyond_paper_table(ablation).set_index("claim")["verdict"]
     assert rows.to_dict() == {f"IS's receivers use the messages on {e} (zeroing them costs return)": "holds" for e in ("PP-N4-v0", "PP-N2-v0")}
@@ -869,7 +869,7 @@ def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_s
     whose weights are stored (the imagination notebook's own functions, 10 episodes per seed)."""
     from is_core import analysis
 
-    runs = {"PP N=2": "PP-N2-v0__is-H5__100000steps__seeds0-1-2-3-4__short",
+    runs = {"PP N=2": PP_N2_RUNS_200K["IS"],
             "PP N=3": "PP-N3-v0__is-H5__100000steps__seeds0-1-2-3-4__short",
             "PO": "PP-N3-PO-v0__is-H5__100000steps__seeds0-1-2-3-4__short"}
     assert set(runs.values()) <= set(analysis.stored_runs(BOOK / "results", ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"], ("is",)))
