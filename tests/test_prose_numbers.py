@@ -44,7 +44,7 @@ PP_N4_MADDPG_300K = "PP-N4-v0__maddpg__300000steps__seeds0-1-2-3-4__short"
 PP_N2_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000 steps as well; their first 100,000 steps repeat the
 #: stored 100,000-step runs bit for bit)
-PP_N2_200K = ("MADDPG", "DIAL", "IS")
+PP_N2_200K = ("MADDPG", "DIAL", "Comm-OA", "IS")
 PP_N2_SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
 PP_N2_RUNS_200K = {lab: f"PP-N2-v0__{PP_N2_SLUGS[lab]}__200000steps__seeds0-1-2-3-4__short" for lab in PP_N2_200K}
 PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
