@@ -5,6 +5,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from .config import ATTENTION_DIM, MESSAGE_DIM, PRESETS, TrainConfig
 from .experiments import SCHEME_COLORS
@@ -23,6 +24,13 @@ def setting_title(env: str, panel: str | None = None) -> str:
         return env
     title = f"{parts[0]}, N = {parts[1]}" + (", partially observable" if parts[2] else "")
     return f"({panel}) {title}" if panel else title
+
+
+def step_label(x: float, _pos=None) -> str:
+    """An environment-step tick as the figures print it: ``0``, ``500``, ``50k``, ``1.5M``."""
+    if abs(x) >= 1e6:
+        return f"{x / 1e6:g}M"
+    return f"{x / 1e3:g}k" if abs(x) >= 1e3 else f"{x:g}"
 
 
 def plot_learning_curves(curves: pd.DataFrame, envs: Sequence[str], labels: Sequence[str] | None = None,
@@ -84,6 +92,8 @@ def plot_learning_curves(curves: pd.DataFrame, envs: Sequence[str], labels: Sequ
                     fontsize=8, color="dimgray")
         ax.set_title((titles or {}).get(env) or setting_title(env, (panels or {}).get(env)))
         ax.set_xlabel("environment steps")
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))  # few ticks, in thousands: 200,000 reads "200k"
+        ax.xaxis.set_major_formatter(FuncFormatter(step_label))
         ax.set_ylabel(value_name)
         ax.grid(alpha=0.3)
     for k in range(len(envs), nrows * ncols):

@@ -100,3 +100,9 @@ def test_panel_titles_name_the_setting_as_the_paper_does():
     fig = plot_learning_curves(df, ["PP-N2-v0"])
     assert [t.get_text() for t in fig.legends[0].get_texts()] == ["MADDPG", "DIAL", "Comm-OA", "ATOC", "IS", "IS (H=3)"]
     plt.close(fig)
+
+
+def test_step_ticks_read_in_thousands_and_millions():
+    from is_core.figures import step_label
+
+    assert [step_label(x) for x in (0, 500, 50_000, 200_000, 1_500_000, 3_000_000)] == ["0", "500", "50k", "200k", "1.5M", "3M"]
