@@ -239,6 +239,14 @@ def plot_message_ablation(summary: pd.DataFrame, env: str):
     return fig
 
 
+def _finish_axes(ax, xlabel: str, ylabel: str, legend_size: int) -> None:
+    """The axis labels, a frameless legend and a light grid of the analysis figures."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=legend_size, frameon=False)
+    ax.grid(alpha=0.3)
+
+
 def plot_sensing_range(summary: pd.DataFrame, trained_ranges: dict[str, float] | None = None,
                        references: pd.DataFrame | None = None):
     """Return against the sensing range it was evaluated with (log scale), one line per task the policies
@@ -260,10 +268,7 @@ def plot_sensing_range(summary: pd.DataFrame, trained_ranges: dict[str, float] |
         if trained_ranges and trained in trained_ranges:
             ax.axvline(trained_ranges[trained], color=f"C{j}", ls=":", lw=1)
     ax.set_xscale("log")
-    ax.set_xlabel("sensing range at evaluation (entities nearer are seen; log scale)")
-    ax.set_ylabel("evaluation return")
-    ax.legend(fontsize=8, frameon=False)
-    ax.grid(alpha=0.3)
+    _finish_axes(ax, "sensing range at evaluation (entities nearer are seen; log scale)", "evaluation return", 8)
     fig.tight_layout()
     return fig
 
@@ -281,19 +286,13 @@ def plot_imagination_accuracy(summary: pd.DataFrame, weights: pd.DataFrame | Non
         ax.errorbar(g["k"], g["ratio"], yerr=np.nan_to_num(np.vstack([g["ratio"] - g["low"], g["high"] - g["ratio"]])),
                     marker="o", capsize=3, label=f"{run}: {quantity}", color=f"C{j}")
     ax.axhline(1.0, color="black", lw=0.8, ls="--")
-    ax.set_xlabel("imagined step k")
-    ax.set_ylabel("error / stand-still error")
-    ax.legend(fontsize=7, frameon=False)
-    ax.grid(alpha=0.3)
+    _finish_axes(ax, "imagined step k", "error / stand-still error", 7)
     if weights is not None:
         ax2 = axes[0, 1]
         for j, (run, g) in enumerate(weights.groupby("run", sort=False)):
             w = g.groupby("k")["weight"].mean()
             ax2.plot(w.index, w.values, marker="s", label=run, color=f"C{j}")
-        ax2.set_xlabel("imagined step k (0: the true step)")
-        ax2.set_ylabel("mean attention weight")
-        ax2.legend(fontsize=7, frameon=False)
-        ax2.grid(alpha=0.3)
+        _finish_axes(ax2, "imagined step k (0: the true step)", "mean attention weight", 7)
     fig.tight_layout()
     return fig
 
