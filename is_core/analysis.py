@@ -277,10 +277,8 @@ def sensing_range_sweep(results: str | Path, runs: Sequence[str], env: str, rang
     (predator-prey's ``sensor_range``: entities at a distance ``< range`` are seen, the rest read
     ``(0, 0)``; the own position is always seen), summarised per run's task and range: the
     :func:`cross_summary` columns and ``sensor_range``."""
-    frames = [cross_evaluation(results, runs, [env], episodes, eval_seed, settings={"sensor_range": float(r)}).assign(
-        sensor_range=float(r)) for r in ranges]
-    df = pd.concat(frames, ignore_index=True)
-    out = cross_summary(df)
+    out = cross_summary(pd.concat([cross_evaluation(results, runs, [env], episodes, eval_seed, settings={"sensor_range": float(r)})
+                                   for r in ranges], ignore_index=True))
     return out.assign(sensor_range=[float(x.split("=", 1)[1]) for x in out["settings"]])
 
 
