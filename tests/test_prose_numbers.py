@@ -1632,7 +1632,9 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
     po, fo = (sweep[sweep["trained_on"] == e].set_index("sensor_range")["mean"] for e in envs[::-1])
     assert po.idxmax() == 0.5 and fo.is_monotonic_increasing and po[[0.001, 0.25]].lt(9.2).all()
     from is_core.train import reference_returns
-    assert round(reference_returns("PP-N3-v0", settings={"sensor_range": 0.5})["heuristic"], 1) == 106.1 < po[0.5]
+    heuristic = {r: round(reference_returns("PP-N3-v0", settings={"sensor_range": r})["heuristic"], 1) for r in (0.5, 5.0)}
+    assert heuristic == {0.5: 106.1, 5.0: 152.4} and heuristic[0.5] < po[0.5]
+    assert f"does worse there ({heuristic[0.5]} against {heuristic[5.0]})" in table1
     assert po[0.5] > fo[5.0]
     repro = (BOOK / "reproduction.md").read_text()
     assert (f"the fully observable ones ending at {c['PP-N3-v0', 'PP-N3-PO-v0']} when far entities read $(0, 0)$ and the partially "
