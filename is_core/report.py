@@ -401,6 +401,37 @@ def trend_grid(trends: pd.DataFrame, envs: Sequence[str] = FIG3_ENVS,
                         index=pd.Index(list(envs), name="setting"), columns=list(schemes))
 
 
+def observability_table(df: pd.DataFrame, labels: Sequence[str], full: str = "PP-N3-v0", partial: str = "PP-N3-PO-v0",
+                        references: Mapping[str, Mapping[str, float]] | None = None, last: int = 3) -> pd.DataFrame:
+    """One row per label stored on both tasks (Table 1's fully and partially observable cases, say): the
+    budget both runs reached (each is read up to the shorter one's last evaluation, as every comparison
+    here), the final performance on each task and the partially minus the fully observable difference
+    with its 95% Welch interval (:func:`difference_ci`). With ``references`` (task -> ``random`` and
+    ``heuristic`` returns), the same difference of normalised scores too, each task's return mapped to
+    0 at random actions and 1 at its own heuristic (the heuristic too sees less when partially observable)."""
+    rows = []
+    for lab in labels:
+        budget = common_budget(df, full, [lab]), common_budget(df, partial, [lab])
+        if None in budget:
+            continue
+        g = one_run_per_seed(df[(df["label"] == lab) & df["env"].isin([full, partial])])
+        g = g[g["step"] <= min(budget)]
+        fo, po = final_per_seed(g, full, lab, last), final_per_seed(g, partial, lab, last)
+        d, lo, hi = difference_ci(po, fo)
+        row = {"scheme": lab, "steps": min(budget), "seeds": min(len(fo), len(po)), "fully observable": quote(fo),
+               "partially observable": quote(po), "partially minus fully": f"{d:+.1f} [{lo:.1f}, {hi:.1f}]",
+               "gap": d, "low": lo, "high": hi}
+        if references is not None:
+            def score(x, env):
+                r = references[env]
+                return (x - r["random"]) / (r["heuristic"] - r["random"])
+            dn, lon, hin = difference_ci(score(po, partial), score(fo, full))
+            row |= {"normalised, partially minus fully": f"{dn:+.2f} [{lon:.2f}, {hin:.2f}]",
+                    "gap_normalised": dn, "low_normalised": lon, "high_normalised": hin}
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def _per_env(check, df, envs, a, b, last):
     return combine([_labelled(e, check(df, e, a, b, last)) for e in envs])
 

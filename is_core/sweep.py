@@ -128,6 +128,11 @@ def _experiments() -> dict[str, Experiment]:
                              tuple(Request(env, s) for s in ("maddpg", "maddpg_p", "is"))))
     ex.append(Experiment("table1", "Table 1 and Fig. 5: IS on PP N=3, fully and partially observable",
                          (Request("PP-N3-v0", "is"), Request("PP-N3-PO-v0", "is"))))
+    # beyond the paper: IS ends higher partially observable than fully observable (book/beyond_the_paper.md);
+    # the same two tasks with MADDPG, which sends no message, tell whether that gap is IS's own
+    ex.append(Experiment("table1-maddpg", "Beyond the paper: MADDPG on PP N=3, fully and partially observable "
+                         "(is Table 1's return gap IS's own?)",
+                         (Request("PP-N3-v0", "maddpg"), Request("PP-N3-PO-v0", "maddpg"))))
     ex.append(Experiment("short-budget", "The short-budget study, screening: MADDPG on PP-N2, 5 seeds, 50,000 steps, "
                          "the paper preset against each candidate recipe",
                          tuple(Request("PP-N2-v0", "maddpg", overrides=o, preset="book", steps=50_000, seeds=(0, 1, 2, 3, 4))

@@ -371,3 +371,29 @@ def test_retrain_pairs_counts_a_retrain_and_its_own_continuation_once():
     other = continued.assign(run="other", eval_return=lambda d: d["eval_return"] + 1.0)
     t = retrain_pairs(pd.concat([stored, retrain, other], ignore_index=True))
     assert sorted(zip(t["budget"], t["same_seeds"])) == [(4000, 0), (4000, 0), (8000, 0)]
+
+
+def test_observability_table_reads_both_tasks_at_the_steps_both_reached_with_welch_and_normalised_gaps():
+    """IS to 8,000 steps on the fully observable task (far above after 4,000) and to 4,000 partially
+    observable; MADDPG on the fully observable task only. The gap reads IS up to 4,000 steps on both
+    tasks, is Welch's interval of partially minus fully, and its normalised form maps each task's
+    return between its own random and heuristic returns; MADDPG, stored on one task, has no row."""
+    from is_core.report import observability_table
+
+    grid = range(1000, 8001, 1000)
+    df = pd.DataFrame(_run_rows("fo", "IS", range(5), grid, lambda s, t: s + (0 if t <= 4000 else 100), env="PP-N3-v0")
+                      + _run_rows("po", "IS", range(5), grid[:4], lambda s, t: 10 + 2 * s, env="PP-N3-PO-v0")
+                      + _run_rows("m", "MADDPG", range(5), grid, lambda s, t: s, env="PP-N3-v0"))
+    refs = {"PP-N3-v0": {"random": 0.0, "heuristic": 20.0}, "PP-N3-PO-v0": {"random": 0.0, "heuristic": 10.0}}
+    t = observability_table(df, ["MADDPG", "IS"], references=refs)
+    assert list(t["scheme"]) == ["IS"]
+    row = t.iloc[0]
+    fo, po = np.arange(5.0), 10 + 2 * np.arange(5.0)
+    d, lo, hi = difference_ci(po, fo)
+    assert row["steps"] == 4000 and row["seeds"] == 5
+    assert (row["gap"], row["low"], row["high"]) == pytest.approx((12.0, lo, hi)) and d == pytest.approx(12.0)
+    assert row["partially minus fully"] == f"+12.0 [{lo:.1f}, {hi:.1f}]" and lo > 0
+    dn, lon, hin = difference_ci(po / 10, fo / 20)
+    assert (row["gap_normalised"], row["low_normalised"], row["high_normalised"]) == pytest.approx((dn, lon, hin))
+    assert dn == pytest.approx(1.4 - 0.1)
+    assert "gap_normalised" not in observability_table(df, ["IS"]).columns
