@@ -152,9 +152,18 @@ def load_config(run_dir: str | Path) -> TrainConfig:
     """The config a run folder was trained with. Fields its ``config.json`` lacks did not exist
     then: they take the value that reproduces the code of that time (:data:`ROUND1_VALUES`),
     every other missing field its default."""
+    return config_of(read_record(run_dir))
+
+
+def read_record(run_dir: str | Path) -> dict:
+    """A run folder's ``config.json`` as it is stored (its config, the machine, seed shards)."""
+    return json.loads((Path(run_dir) / "config.json").read_text())
+
+
+def config_of(record: dict) -> TrainConfig:
+    """:func:`load_config` of a ``config.json`` already read (:func:`read_record`)."""
     from .config import ROUND1_VALUES
 
-    record = json.loads((Path(run_dir) / "config.json").read_text())
     stored = record["config"]
     missing = {k: v for k, v in ROUND1_VALUES.items() if k not in stored}
     return TrainConfig.from_dict({**missing, **stored})
@@ -190,12 +199,13 @@ def load_all_metrics(root: str | Path, complete_only: bool = True):
     import pandas as pd
 
     from .config import recipe_name
-    from .shards import shard_seeds
+    from .shards import seeds_of_shards
 
     frames = []
     for run in find_runs(root):
         df = load_metrics(run)
-        cfg = load_config(run)
+        record = read_record(run)
+        cfg = config_of(record)
         if complete_only and not reached_total_steps(df, cfg.total_steps):
             continue
         df["run"] = run.name
@@ -203,7 +213,7 @@ def load_all_metrics(root: str | Path, complete_only: bool = True):
         df["attention"] = cfg.attention
         df["total_steps"] = cfg.total_steps
         df["warmup_steps"] = cfg.warmup_steps
-        df["shard"] = df["seed"].map({seed: k for k, part in enumerate(shard_seeds(run)) for seed in part})
+        df["shard"] = df["seed"].map({seed: k for k, part in enumerate(seeds_of_shards(record)) for seed in part})
         df["recipe"] = recipe_name(cfg)
         frames.append(df)
     if not frames:

@@ -32,7 +32,11 @@ from .runs import atomic_write_bytes, load_config, load_metrics, reached_total_s
 def shard_seeds(run_dir: str | Path) -> list[tuple[int, ...]]:
     """The seeds of each shard a run folder was merged from (its ``config.json`` ``shards``);
     one shard of all its seeds for a run trained in one process."""
-    record = json.loads((Path(run_dir) / "config.json").read_text())
+    return seeds_of_shards(json.loads((Path(run_dir) / "config.json").read_text()))
+
+
+def seeds_of_shards(record: dict) -> list[tuple[int, ...]]:
+    """:func:`shard_seeds` of a ``config.json`` already read."""
     if record.get("shards"):
         return [tuple(s["seeds"]) for s in record["shards"]]
     return [tuple(record["config"]["seeds"])]
