@@ -44,7 +44,7 @@ PP_N4_MADDPG_300K = "PP-N4-v0__maddpg__300000steps__seeds0-1-2-3-4__short"
 PP_N2_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000 steps as well; their first 100,000 steps repeat the
 #: stored 100,000-step runs bit for bit)
-PP_N2_200K = ("MADDPG", "DIAL", "Comm-OA", "IS")
+PP_N2_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 PP_N2_SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
 PP_N2_RUNS_200K = {lab: f"PP-N2-v0__{PP_N2_SLUGS[lab]}__200000steps__seeds0-1-2-3-4__short" for lab in PP_N2_200K}
 PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
@@ -302,15 +302,30 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     def without(*runs):
         d = short_runs[~short_runs["run"].isin(runs)]
         iqm0, imp0, _ = aggregate_view(d, SIX, refs)
-        assert iqm0[["iqm", "low", "high"]].round(3).equals(iqm[["iqm", "low", "high"]].round(3))  # "the IQMs the same each time"
+        assert iqm0["iqm"].round(3).equals(iqm["iqm"].round(3))  # "the IQMs the same each time"
         r0 = imp0[imp0["baseline"] == "MADDPG"].iloc[0]
         s0, e0 = score_matrices(d, SIX, refs)
         return r0, probability_of_improvement(s0["IS"][:, [e0.index("PP-N4-v0")]], s0["MADDPG"][:, [e0.index("PP-N4-v0")]])
 
     (m0, pm), (b0, pb) = without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K), without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K, PP_N4_IS_300K, PP_N4_IS_200K)
-    assert m0.low > 0.5 and b0.low > 0.5
-    assert (f"the probability over MADDPG was {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], an interval above 0.5, and with both "
+    assert f"{m0.low:.2f}" == "0.50" and b0.low < 0.5
+    assert (f"the probability over MADDPG is {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], its lower end at 0.5, and with both "
             f"stored replicates {b0.probability:.2f} [{b0.low:.2f}, {b0.high:.2f}], the IQMs the same each time") in bullet
+    # PP N=2 scored at 100,000 steps (as before its six 200,000-step runs), against the view at 200,000
+    d2 = report.one_run_per_seed(short_runs)
+    iqm1, imp1, _ = aggregate_view(d2[(d2["env"] != "PP-N2-v0") | (d2["step"] <= 100_000)], SIX, refs)
+    r1, r = (i[i["baseline"] == "MADDPG"].iloc[0] for i in (imp1, imp))
+    rise = iqm.set_index("label")["iqm"] - iqm1.set_index("label")["iqm"]
+    assert (rise > 0).all() and list(rise.sort_values(ascending=False).index[:3]) == ["DIAL", "Comm-OA", "MADDPG"]
+    assert rise.idxmin() == "IS" and rise[["DIAL", "Comm-OA", "MADDPG"]].round(2).eq(0.04).all()
+    i1, i2 = iqm1.set_index("label")["iqm"], iqm.set_index("label")["iqm"]
+    k2 = envs.index("PP-N2-v0")
+    assert (f"where they are level (a run of IS beats one of MADDPG in {probability_of_improvement(scores['IS'][:, [k2]], scores['MADDPG'][:, [k2]]):.0%} "
+            f"of the pairs), took the probability over MADDPG from {r1.probability:.2f} [{r1.low:.2f}, {r1.high:.2f}] to {r.probability:.2f} "
+            f"[{r.low:.2f}, {r.high:.2f}] and raised every IQM, DIAL's, Comm-OA's and MADDPG's by about 0.04 (from "
+            + ", ".join(f"{i1[k]:.3f} to {i2[k]:.3f}" for k in ("DIAL", "Comm-OA", "MADDPG"))
+            + f") and IS's least (from {i1['IS']:.3f} to {i2['IS']:.3f})") in bullet
+    assert list(iqm1["label"]) == list(iqm["label"]) == list(SIX)
     assert f"{pm:.0%} with MADDPG's stored replicate)" in bullet
     assert f"none of whose seeds had taken off, {pb:.0%}; so" in bullet
     assert "none of the five intervals excludes 0.5)" in bullet
@@ -1644,7 +1659,8 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
 #: per PP N=2 scheme stored at 200,000 steps (trained from the start): the seeds whose first 100,000 steps repeat the stored
 #: 100,000-step run's every logged number (DIAL's stored 100,000-step run was trained where torch's kernels ran AVX512, and its
 #: seeds 3 and 4 part from the AVX2 runs, book/rerun.md); every one repeats the stored 50,000-step run, all five seeds
-PP_N2_200K_REPEATS_100K = {"MADDPG": (0, 1, 2, 3, 4), "DIAL": (0, 1, 2), "IS": (0, 1, 2, 3, 4), "Comm-OA": (0, 1, 2, 3, 4)}
+PP_N2_200K_REPEATS_100K = {"MADDPG": (0, 1, 2, 3, 4), "DIAL": (0, 1, 2), "TarMAC": (0, 1, 2, 3, 4),
+                           "Comm-OA": (0, 1, 2, 3, 4), "ATOC": (0, 1, 2, 3, 4), "IS": (0, 1, 2, 3, 4)}
 
 
 @pytest.mark.parametrize("label", PP_N2_200K)
