@@ -1656,6 +1656,36 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
             f"observable ones at {c['PP-N3-PO-v0', 'PP-N3-v0']} when they see everything") in repro
 
 
+def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(short_runs):
+    """Beyond the paper: MADDPG (no messages) on both Table 1 tasks (the table1-maddpg experiment) ends higher partially
+    observable too; the gaps (report.observability_table, raw and normalised between each task's own references) and IS's
+    lead over MADDPG on each task, as the Table 1, reproduction and beyond-the-paper pages quote them."""
+    from is_core.report import observability_table
+    from is_core.train import reference_returns
+
+    envs = ["PP-N3-v0", "PP-N3-PO-v0"]
+    t = observability_table(short_runs, ["MADDPG", "IS"], *envs, references={e: reference_returns(e) for e in envs}).set_index("scheme")
+    assert (t["steps"] == 100_000).all() and (t["seeds"] == 5).all() and (t["low"] > 0).all()  # both gaps above zero
+    m, i = t.loc["MADDPG"], t.loc["IS"]
+    lead = {e: report.quote_difference(*report.final_pair(short_runs, e, "IS", "MADDPG")[:2]) for e in envs}
+    assert all(report.final_pair(short_runs, e, "IS", "MADDPG")[2] == 100_000 for e in envs)
+    table1 = " ".join((BOOK / "experiments" / "table1.md").read_text().split())
+    assert (f"ends higher partially observable too: {m['partially observable']} against {m['fully observable']} fully observable at 100,000 steps, "
+            f"partially minus fully {m['partially minus fully']}, beside IS's {i['partially minus fully']} (with each task's return normalised "
+            f"between its random actions and its own heuristic, {m['normalised, partially minus fully']} and {i['normalised, partially minus fully']};") in table1
+    assert f"IS is ahead of MADDPG on both tasks by about as much, {lead['PP-N3-PO-v0']} partially and {lead['PP-N3-v0']} fully observable" in table1
+    a, b = (report.final_pair(short_runs, e, "IS", "MADDPG")[:2] for e in envs)
+    (da, la, ha), (db, lb, hb) = report.difference_ci(*a), report.difference_ci(*b)
+    assert la > 0 and lb > 0  # "ahead on both"
+    assert abs(db - da) < min(ha - la, hb - lb) / 2 and f"the two leads differ by {abs(db - da):.1f}, less than half the width" in table1
+    assert float(m["partially observable"].split()[0]) > round(reference_returns("PP-N3-PO-v0")["heuristic"], 1) == 106.1  # "past its heuristic's 106.1"
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert (f"ends higher partially observable too ({m['partially observable']} against {m['fully observable']}, a gap of "
+            f"{m['partially minus fully']} beside IS's {i['partially minus fully']})") in repro
+    beyond = " ".join((BOOK / "beyond_the_paper.md").read_text().split())
+    assert f"ends higher partially observable too ({m['partially minus fully']} against IS's {i['partially minus fully']}," in beyond
+
+
 #: per PP N=2 scheme stored at 200,000 steps (trained from the start): the seeds whose first 100,000 steps repeat the stored
 #: 100,000-step run's every logged number (DIAL's stored 100,000-step run was trained where torch's kernels ran AVX512, and its
 #: seeds 3 and 4 part from the AVX2 runs, book/rerun.md); every one repeats the stored 50,000-step run, all five seeds
