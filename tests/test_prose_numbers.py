@@ -879,6 +879,42 @@ def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_the_short_rec
     assert rows.to_dict() == {f"IS's receivers use the messages on {e} (zeroing them costs return)": "holds" for e in ("PP-N4-v0", "PP-N2-v0")}
 
 
+def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_pp_n2s_200k_runs_and_the_authors_and_paper_presets(short_runs):
+    """book/beyond_the_paper.md's PP N=2 bullets: the five communicating schemes' 200,000-step runs and IS's `authors` and
+    `paper` preset runs at 100,000 steps, replayed with their messages zeroed and shuffled, 10 evaluation episodes per seed
+    (the message ablation notebook's), and the reading that none of the five is told apart from MADDPG there."""
+    from is_core import analysis
+
+    comm = [lab for lab in PP_N2_200K if lab != "MADDPG"]
+    presets = {"authors": "PP-N2-v0__is-H5__100000steps__seeds0-1-2__authors", "paper": "PP-N2-v0__is-H5__100000steps__seeds0-1-2"}
+    a = analysis.ablation_summary(analysis.message_ablation(BOOK / "results", [PP_N2_RUNS_200K[x] for x in comm] + list(presets.values()), 10))
+    a["scheme"] = a["label"].str.split(" (", regex=False).str[0] + a["label"].str.extract(r"\((\w+), ")[0].map(lambda r: "" if r == "short" else f"@{r}")
+    a = a.set_index(["scheme", "variant"])
+    text = " ".join((BOOK / "beyond_the_paper.md").read_text().split())
+
+    def drop(k, v):
+        x = a.loc[(k, v)]
+        return f"{x['drop']:.1f} ({x['low']:.1f} to {x['high']:.1f})"
+
+    zeroed = ", ".join(f"{k} {drop(k, 'zeroed').replace('(', '(interval ', k == 'DIAL')} of {'an intact ' if k == 'DIAL' else ''}"
+                       f"{a.loc[(k, 'zeroed'), 'intact']:.1f}" for k in ("DIAL", "Comm-OA", "TarMAC", "ATOC"))
+    assert f"Zeroing them costs {zeroed} and IS {drop('IS', 'zeroed')} of {a.loc[('IS', 'zeroed'), 'intact']:.1f}, the least of the five" in text
+    z = a.xs("zeroed", level="variant")
+    assert z.loc[comm, "low"].gt(0).all() and z.loc[comm, "drop"].idxmin() == "IS"
+    assert (f"shuffling them between senders costs DIAL {drop('DIAL', 'shuffled')}, Comm-OA {drop('Comm-OA', 'shuffled')}, "
+            f"ATOC {drop('ATOC', 'shuffled')} and IS {drop('IS', 'shuffled')}, and TarMAC exactly nothing") in text
+    assert a.loc[[(k, "shuffled") for k in ("DIAL", "Comm-OA", "ATOC", "IS")], "low"].gt(0).all()
+    assert (a.loc[("TarMAC", "shuffled"), ["drop", "low", "high"]] == 0).all()
+    diffs = [report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", k, "MADDPG")[:2]) for k in comm]
+    assert all(lo < 0 < hi for _, lo, hi in diffs) and "none of the five is told apart from MADDPG" in text
+    for p, (intact, zl, zh) in {"authors": ("10.1", "0.6", "10.8"), "paper": ("6.0", "-2.0", "3.0")}.items():
+        x = a.loc[(f"IS@{p}", "zeroed")]
+        assert (f"{x['intact']:.1f}", f"{x['low']:.1f}", f"{x['high']:.1f}") == (intact, zl, zh)
+    assert f"(3 seeds, intact return 10.1): zeroing the messages costs {drop('IS@authors', 'zeroed').replace('(', '(95% interval ')}." in text
+    assert f"(intact 6.0): no ablation's drop is distinguishable from zero (zeroed: {drop('IS@paper', 'zeroed').replace(' (', ', interval ').rstrip(')')})" in text
+    assert not a.xs("IS@paper", level="scheme")["significant"].any()
+
+
 def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_stored_is_runs_give_it():
     """book/beyond_the_paper.md: the imagination accuracy and attention of the short recipe's IS runs
     whose weights are stored (the imagination notebook's own functions, 10 episodes per seed)."""
