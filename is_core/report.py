@@ -409,6 +409,8 @@ def observability_table(df: pd.DataFrame, labels: Sequence[str], full: str = "PP
     with its 95% Welch interval (:func:`difference_ci`). With ``references`` (task -> ``random`` and
     ``heuristic`` returns), the same difference of normalised scores too, each task's return mapped to
     0 at random actions and 1 at its own heuristic (the heuristic too sees less when partially observable)."""
+    from .aggregate import normalised
+
     rows = []
     for lab in labels:
         budget = common_budget(df, full, [lab]), common_budget(df, partial, [lab])
@@ -422,10 +424,8 @@ def observability_table(df: pd.DataFrame, labels: Sequence[str], full: str = "PP
                "partially observable": quote(po), "partially minus fully": f"{d:+.1f} [{lo:.1f}, {hi:.1f}]",
                "gap": d, "low": lo, "high": hi}
         if references is not None:
-            def score(x, env):
-                r = references[env]
-                return (x - r["random"]) / (r["heuristic"] - r["random"])
-            dn, lon, hin = difference_ci(score(po, partial), score(fo, full))
+            rp, rf = references[partial], references[full]
+            dn, lon, hin = difference_ci(normalised(po, rp["random"], rp["heuristic"]), normalised(fo, rf["random"], rf["heuristic"]))
             row |= {"normalised, partially minus fully": f"{dn:+.2f} [{lon:.2f}, {hin:.2f}]",
                     "gap_normalised": dn, "low_normalised": lon, "high_normalised": hin}
         rows.append(row)

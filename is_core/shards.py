@@ -26,13 +26,13 @@ from typing import Sequence
 
 import torch
 
-from .runs import atomic_write_bytes, load_config, load_metrics, reached_total_steps, write_metrics
+from .runs import atomic_write_bytes, load_config, load_metrics, reached_total_steps, read_record, write_metrics
 
 
 def shard_seeds(run_dir: str | Path) -> list[tuple[int, ...]]:
     """The seeds of each shard a run folder was merged from (its ``config.json`` ``shards``);
     one shard of all its seeds for a run trained in one process."""
-    return seeds_of_shards(json.loads((Path(run_dir) / "config.json").read_text()))
+    return seeds_of_shards(read_record(run_dir))
 
 
 def seeds_of_shards(record: dict) -> list[tuple[int, ...]]:
@@ -107,7 +107,7 @@ def merge_seed_shards(shards: Sequence[str | Path], results: str | Path | None =
     rows = pd.concat(metrics, ignore_index=True)
     rows["_order"] = rows["seed"].map({s: k for k, s in enumerate(seeds)})
     rows = rows.sort_values(["step", "_order"], kind="stable").drop(columns="_order")
-    records = [json.loads((d / "config.json").read_text()) for d in dirs]
+    records = [read_record(d) for d in dirs]
     record = dict(records[0])
     record["config"] = merged.to_dict()
     record["shards"] = [{"run": d.name, "seeds": list(c.seeds), "git_commit": r.get("git_commit"), "machine": r.get("machine"),
