@@ -1692,6 +1692,20 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
             f"observable ones at {c['PP-N3-PO-v0', 'PP-N3-v0']} when they see everything") in repro
 
 
+def test_the_pp_n2_200k_bullet_ranks_the_six_as_the_stored_runs_do(short_runs):
+    """"ATOC has the highest mean, above the heuristic's, and IS the second" (PP N=2 at 200,000 steps), and "every
+    interval contains zero" over the nine differences the bullet quotes."""
+    from is_core.train import reference_returns
+
+    means = {lab: report.final_per_seed(short_runs, "PP-N2-v0", lab).mean() for lab in PP_N2_200K}
+    order = sorted(means, key=means.get, reverse=True)
+    assert order[:2] == ["ATOC", "IS"] and means["ATOC"] > reference_returns("PP-N2-v0")["heuristic"]
+    assert all(report.final_pair(short_runs, "PP-N2-v0", *q[2:])[2] == 200_000 for q in PP_N2_DIFFS_200K)
+    assert all(lo < 0 < hi for q in PP_N2_DIFFS_200K for _, lo, hi in [report.difference_ci(*quoted_values(short_runs, q))])
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert "at twice the budget every interval contains zero, ATOC has the highest mean, above the heuristic's, and IS the second," in text
+
+
 def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(short_runs):
     """Beyond the paper: MADDPG (no messages) on both Table 1 tasks (the table1-maddpg experiment) ends higher partially
     observable too; the gaps (report.observability_table, raw and normalised between each task's own references) and IS's
