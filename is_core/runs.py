@@ -187,6 +187,19 @@ def reached_total_steps(metrics, total_steps: int) -> bool:
     return len(metrics) > 0 and int(metrics["step"].max()) >= total_steps
 
 
+def pending_run_problems(run_dir: str | Path, results: str | Path) -> list[str]:
+    """What is wrong with a finished run kept in git until the pages that read it are written (``runs/pending``,
+    its README): empty when the run reached its ``total_steps`` and ``results`` (``book/results``) holds no run
+    of its name yet (a landed run makes the pending copy stale)."""
+    run_dir = Path(run_dir)
+    cfg = load_config(run_dir)
+    end = int(load_metrics(run_dir)["step"].max()) if (run_dir / "metrics.csv").exists() else 0
+    problems = [] if end >= cfg.total_steps else [f"{run_dir.name}: not finished ({end:,} of {cfg.total_steps:,} steps)"]
+    if (Path(results) / run_dir.name).exists():
+        problems.append(f"{run_dir.name}: landed already in {results}; git rm -r it")
+    return problems
+
+
 def load_all_metrics(root: str | Path, complete_only: bool = True):
     """Concatenated metrics of every run below ``root``, with a ``run`` column (folder name)
     the config fields ``horizon`` and ``attention`` (to tell ablations apart), ``total_steps`` and

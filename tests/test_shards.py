@@ -162,3 +162,38 @@ def test_the_carried_shards_folder_is_tracked_and_its_checkpoints_are_not():
     assert not ignored, "runs/shards must be tracked (.gitignore: /runs/* then !/runs/shards/)"
     for path in ("runs/shards/x/checkpoint.pt", "runs/staging/x/metrics.csv", "runs/checkpoints/x/checkpoint.pt"):
         assert subprocess.run(["git", "check-ignore", "-q", path], cwd=root).returncode == 0, f"{path} should be git-ignored"
+
+
+PENDING = Path(__file__).resolve().parents[1] / "runs" / "pending"
+
+
+def test_every_pending_run_is_finished_and_not_yet_landed():
+    """runs/pending holds finished runs waiting for the pages that read them (runs/pending/README.md)."""
+    from is_core.runs import find_runs, pending_run_problems
+
+    problems = [p for run in (find_runs(PENDING) if PENDING.exists() else []) for p in pending_run_problems(run, RESULTS)]
+    assert not problems, "\n".join(problems)
+
+
+def test_pending_run_problems_names_each_fault(shards, tmp_path):
+    from is_core.runs import pending_run_problems
+
+    _, a, _ = shards
+    results = tmp_path / "results"
+    results.mkdir()
+    assert pending_run_problems(a, results) == []
+    shutil.copytree(a, results / a.name)
+    assert pending_run_problems(a, results) == [f"{a.name}: landed already in {results}; git rm -r it"]
+    unfinished = tmp_path / "pending" / a.name
+    shutil.copytree(a, unfinished)
+    m = load_metrics(unfinished)
+    m[m["step"] < m["step"].max()].to_csv(unfinished / "metrics.csv", index=False)
+    assert pending_run_problems(unfinished, tmp_path / "none") == [f"{a.name}: not finished (500 of 1,000 steps)"]
+
+
+def test_the_pending_runs_folder_is_tracked_and_its_checkpoints_are_not():
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    assert subprocess.run(["git", "check-ignore", "-q", "runs/pending/README.md"], cwd=root).returncode != 0
+    assert subprocess.run(["git", "check-ignore", "-q", "runs/pending/x/checkpoint.pt"], cwd=root).returncode == 0
