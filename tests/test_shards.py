@@ -125,13 +125,27 @@ CARRIED = Path(__file__).resolve().parents[1] / "runs" / "shards"
 RESULTS = Path(__file__).resolve().parents[1] / "book" / "results"
 
 
+def _carried_problems(folder: Path, problems_of) -> list[str]:
+    """Every fault ``problems_of(run, book/results)`` finds in the runs kept in git under ``folder``."""
+    from is_core.runs import find_runs
+
+    return [p for run in (find_runs(folder) if folder.exists() else []) for p in problems_of(run, RESULTS)]
+
+
 def test_every_carried_shard_is_finished_partial_and_not_yet_merged():
     """runs/shards holds finished seed shards waiting for their partners (runs/shards/README.md)."""
-    from is_core.runs import find_runs
     from is_core.shards import carried_shard_problems
 
-    problems = [p for shard in (find_runs(CARRIED) if CARRIED.exists() else []) for p in carried_shard_problems(shard, RESULTS)]
+    problems = _carried_problems(CARRIED, carried_shard_problems)
     assert not problems, "\n".join(problems)
+
+
+def _unfinished_copy(run: Path, to: Path) -> Path:
+    """A copy of ``run`` without its last evaluation: a run killed before its last step."""
+    shutil.copytree(run, to)
+    m = load_metrics(to)
+    m[m["step"] < m["step"].max()].to_csv(to / "metrics.csv", index=False)
+    return to
 
 
 def test_carried_shard_problems_names_each_fault(shards, tmp_path):
@@ -145,23 +159,16 @@ def test_carried_shard_problems_names_each_fault(shards, tmp_path):
     merge_seed_shards([a, b], results)
     merged = run_name(preset("tiny", scheme="is", seeds=(0, 1, 2), **BASE))
     assert carried_shard_problems(b, results, seeds=(0, 1, 2)) == [f"{b.name}: merged already into {merged}; git rm -r it"]
-    unfinished = tmp_path / a.name
-    shutil.copytree(a, unfinished)
-    m = load_metrics(unfinished)
-    m[m["step"] < m["step"].max()].to_csv(unfinished / "metrics.csv", index=False)
+    unfinished = _unfinished_copy(a, tmp_path / a.name)
     (unfinished / "weights.pt").unlink()
     assert carried_shard_problems(unfinished, tmp_path / "none", seeds=(0, 1, 2)) == [
         f"{a.name}: not finished (500 of 1,000 steps)", f"{a.name}: no weights.pt (its partners will have theirs)"]
 
 
 def test_the_carried_shards_folder_is_tracked_and_its_checkpoints_are_not():
-    import subprocess
-
-    root = Path(__file__).resolve().parents[1]
-    ignored = subprocess.run(["git", "check-ignore", "-q", "runs/shards/README.md"], cwd=root).returncode == 0
-    assert not ignored, "runs/shards must be tracked (.gitignore: /runs/* then !/runs/shards/)"
+    assert not _git_ignored("runs/shards/README.md"), "runs/shards must be tracked (.gitignore: /runs/* then !/runs/shards/)"
     for path in ("runs/shards/x/checkpoint.pt", "runs/staging/x/metrics.csv", "runs/checkpoints/x/checkpoint.pt"):
-        assert subprocess.run(["git", "check-ignore", "-q", path], cwd=root).returncode == 0, f"{path} should be git-ignored"
+        assert _git_ignored(path), f"{path} should be git-ignored"
 
 
 PENDING = Path(__file__).resolve().parents[1] / "runs" / "pending"
@@ -169,9 +176,9 @@ PENDING = Path(__file__).resolve().parents[1] / "runs" / "pending"
 
 def test_every_pending_run_is_finished_and_not_yet_landed():
     """runs/pending holds finished runs waiting for the pages that read them (runs/pending/README.md)."""
-    from is_core.runs import find_runs, pending_run_problems
+    from is_core.runs import pending_run_problems
 
-    problems = [p for run in (find_runs(PENDING) if PENDING.exists() else []) for p in pending_run_problems(run, RESULTS)]
+    problems = _carried_problems(PENDING, pending_run_problems)
     assert not problems, "\n".join(problems)
 
 
@@ -184,16 +191,15 @@ def test_pending_run_problems_names_each_fault(shards, tmp_path):
     assert pending_run_problems(a, results) == []
     shutil.copytree(a, results / a.name)
     assert pending_run_problems(a, results) == [f"{a.name}: landed already in {results}; git rm -r it"]
-    unfinished = tmp_path / "pending" / a.name
-    shutil.copytree(a, unfinished)
-    m = load_metrics(unfinished)
-    m[m["step"] < m["step"].max()].to_csv(unfinished / "metrics.csv", index=False)
+    unfinished = _unfinished_copy(a, tmp_path / "pending" / a.name)
     assert pending_run_problems(unfinished, tmp_path / "none") == [f"{a.name}: not finished (500 of 1,000 steps)"]
 
 
 def test_the_pending_runs_folder_is_tracked_and_its_checkpoints_are_not():
+    assert not _git_ignored("runs/pending/README.md") and _git_ignored("runs/pending/x/checkpoint.pt")
+
+
+def _git_ignored(path: str) -> bool:
     import subprocess
 
-    root = Path(__file__).resolve().parents[1]
-    assert subprocess.run(["git", "check-ignore", "-q", "runs/pending/README.md"], cwd=root).returncode != 0
-    assert subprocess.run(["git", "check-ignore", "-q", "runs/pending/x/checkpoint.pt"], cwd=root).returncode == 0
+    return subprocess.run(["git", "check-ignore", "-q", path], cwd=Path(__file__).resolve().parents[1]).returncode == 0
