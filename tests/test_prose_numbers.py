@@ -45,22 +45,40 @@ PP_N2_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000 steps as well; their first 100,000 steps repeat the
 #: stored 100,000-step runs bit for bit)
 PP_N2_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
-PP_N2_SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
-PP_N2_RUNS_200K = {lab: f"PP-N2-v0__{PP_N2_SLUGS[lab]}__200000steps__seeds0-1-2-3-4__short" for lab in PP_N2_200K}
+SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
+#: and on PP N=3 (its other schemes are quoted at 100,000 steps, the budget all six reached there)
+PP_N3_200K = ("MADDPG",)
+#: per setting, the schemes stored at 200,000 steps where the others stopped at 100,000
+AT_200K = {"PP-N2-v0": PP_N2_200K, "PP-N3-v0": PP_N3_200K}
+
+
+def runs_200k(env: str) -> dict[str, str]:
+    """Label -> the 200,000-step run folder of each scheme :data:`AT_200K` stores at 200,000 steps on ``env``."""
+    return {lab: f"{env}__{SLUGS[lab]}__200000steps__seeds0-1-2-3-4__short" for lab in AT_200K[env]}
+
+
+PP_N2_RUNS_200K = runs_200k("PP-N2-v0")
 PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
+PP_N3_RUNS_200K = runs_200k("PP-N3-v0")
 
 
-def pp_n2_at_100k(quantities: list[tuple]) -> list[tuple]:
-    """A page's PP N=2 quantities read at 100,000 steps: a final performance of a scheme stored at 200,000 steps too,
-    or a difference between two such schemes, becomes the same quantity from the evaluations up to 100,000 steps
-    (the budget every PP N=2 scheme reached); the 200,000-step ones are listed on their own."""
-    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] == "PP-N2-v0"
-            and all(lab in PP_N2_200K for lab in q[2:]) else q for q in quantities]
+def at_100k(quantities: list[tuple]) -> list[tuple]:
+    """A page's PP N=2 and PP N=3 quantities read at 100,000 steps: a final performance of a scheme stored at
+    200,000 steps too (:data:`AT_200K`), or a difference between two such schemes, becomes the same quantity from
+    the evaluations up to 100,000 steps (the budget every scheme of the setting reached); the 200,000-step ones
+    are listed on their own."""
+    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] in AT_200K
+            and all(lab in AT_200K[q[1]] for lab in q[2:]) else q for q in quantities]
 
 
-#: the PP N=2 differences the 200,000-step bullet quotes: each scheme stored there minus MADDPG, IS minus each
-PP_N2_DIFFS_200K = ([("diff", "PP-N2-v0", a, "MADDPG") for a in PP_N2_200K if a != "MADDPG"]
-                    + [("diff", "PP-N2-v0", "IS", b) for b in PP_N2_200K if b not in ("IS", "MADDPG") and "IS" in PP_N2_200K])
+def diffs_200k(env: str) -> list[tuple]:
+    """The differences a setting's 200,000-step bullet quotes: each scheme stored there minus MADDPG, IS minus each."""
+    labels = AT_200K[env]
+    return ([("diff", env, a, "MADDPG") for a in labels if a != "MADDPG"]
+            + [("diff", env, "IS", b) for b in labels if b not in ("IS", "MADDPG") and "IS" in labels])
+
+
+PP_N2_DIFFS_200K = diffs_200k("PP-N2-v0")
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
@@ -75,7 +93,7 @@ TJ_N4_100K = SIX
 #: ("diff@", env, a, b, steps) the same as "final" and "diff" from the evaluations up to ``steps`` only (a run
 #: continued to a longer budget, quoted also at the budget the others reached)
 QUOTED: dict[str, list[tuple]] = {
-    "reproduction.md": pp_n2_at_100k(
+    "reproduction.md": at_100k(
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX]
         + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
         + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
@@ -126,7 +144,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000),
            ("diff", "PP-N4-v0", "IS", "IS (H=7)")] + [("diff@", "PP-N4-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
-    ) + [("final", "PP-N2-v0", lab) for lab in PP_N2_200K] + PP_N2_DIFFS_200K,
+    ) + [("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)],
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
                             + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
@@ -166,7 +184,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000)]
     ),
     "experiments/fig5.md": [("final", "PP-N3-v0", "IS")],
-    "experiments/fig6.md": pp_n2_at_100k(
+    "experiments/fig6.md": at_100k(
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
         + [("final@", "PP-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N3-v0", "IS", "MADDPG", 50_000)]
@@ -698,14 +716,19 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     t = trend_table(short_runs[short_runs["label"].isin(SIX)])
     text = (BOOK / "reproduction.md").read_text()
     bullet = next(line for line in text.splitlines() if line.startswith("- **Are the curves still rising?**"))
-    t2 = t.set_index(["setting", "scheme"]).loc["PP-N2-v0"]
-    assert (t2.loc[list(PP_N2_200K), "steps"] == 200_000).all() and (t2.loc[list(PP_N2_200K), "trend"] == "rising").all()
-    assert (f"PP $N=2$'s {' and '.join(PP_N2_200K)}, stored at 200,000 steps too, rose by "
-            f"{' and '.join(t2.loc[list(PP_N2_200K), 'gain'])} over the second halves of those runs") in bullet
-    # PP N=2 read at 100,000 steps: each seed from its longest run, cut there (a 200,000-step run's first half)
-    d2 = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N2-v0"])
-    t = pd.concat([trend_table(d2[(d2["step"] <= 100_000) & d2["label"].isin(SIX)], envs=["PP-N2-v0"]),
-                   trend_table(short_runs[short_runs["label"].isin(SIX) & (short_runs["env"] != "PP-N2-v0")])], ignore_index=True)
+    for env, name in (("PP-N2-v0", "PP $N=2$"), ("PP-N3-v0", "PP $N=3$")):
+        labels = list(AT_200K[env])
+        t2 = t.set_index(["setting", "scheme"]).loc[env]
+        assert (t2.loc[labels, "steps"] == 200_000).all() and (t2.loc[labels, "trend"] == "rising").all()
+        halves = "the second halves of those runs" if len(labels) > 1 else "the second half of that run"
+        assert (f"{name}'s {' and '.join(labels)}, stored at 200,000 steps too, rose by "
+                f"{' and '.join(t2.loc[labels, 'gain'])} over {halves}") in bullet
+    # PP N=2 and N=3 read at 100,000 steps: each seed from its longest run, cut there (a 200,000-step run's first half)
+    pp23 = short_runs["env"].isin(list(AT_200K))
+    d23 = report.one_run_per_seed(short_runs[pp23])
+    t = pd.concat([trend_table(d23[(d23["step"] <= 100_000) & d23["label"].isin(SIX)], envs=list(AT_200K)),
+                   trend_table(short_runs[short_runs["label"].isin(SIX) & ~pp23])], ignore_index=True)
+    d2 = d23[d23["env"] == "PP-N2-v0"]
     pp = t[t["setting"].isin(["PP-N2-v0", "PP-N3-v0"])]
     assert len(pp) == 12 and (pp["trend"] == "rising").all()
     names = {"PP-N2-v0": "PP $N=2$", "PP-N3-v0": "PP $N=3$"}
@@ -715,7 +738,7 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert pp2["scheme"].tolist() == list(SIX) and pp3["scheme"].tolist() == list(SIX)
     listed = " and ".join(f"{r.scheme} {r.gain}" for r in pp2.itertuples())
     listed3 = " and ".join(f"{r.scheme} {r.gain}" for r in pp3.itertuples())
-    assert f"and those of PP $N=3$ by {listed3}. " in bullet
+    assert f"and those of PP $N=3$, read likewise, by {listed3}. " in bullet
     # the PP N=2 bullet: the smallest and the largest gain over the second half at 100,000 steps
     lo2, hi2 = pp2.loc[pp2["mean"].idxmin()], pp2.loc[pp2["mean"].idxmax()]
     assert (lo2["scheme"], hi2["scheme"], lo2["mean"] > 24) == ("DIAL", "MADDPG", True)
@@ -724,7 +747,7 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
         d2[d2["step"] <= 50_000], "PP-N2-v0", "MADDPG").mean()
     assert 2.5 < tripled < 3.0, f"MADDPG on PP N=2 grew {tripled:.2f}x from 50,000 to 100,000 steps ('nearly tripled')"
     assert f"every scheme gained from {lo2['gain']} (DIAL) to {hi2['gain']} (MADDPG, which nearly tripled)" in text
-    assert (f"PP $N=2$'s, read at 100,000 steps (the schemes stored at 200,000 steps too from the first half of those runs), "
+    assert (f"PP $N=2$'s, read at 100,000 steps (the schemes stored at 200,000 steps too from the first half of those runs, on both panels), "
             f"rose by {listed} over their second half, ") in bullet
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
@@ -1706,6 +1729,24 @@ def test_the_pp_n2_200k_bullet_ranks_the_six_as_the_stored_runs_do(short_runs):
     assert "at twice the budget every interval contains zero, ATOC has the highest mean, above the heuristic's, and IS the second," in text
 
 
+def test_the_pp_n3_200k_bullet_puts_maddpg_above_every_other_schemes_100k_value(short_runs):
+    """book/reproduction.md's PP N=3 200,000-step bullet: while MADDPG is the only scheme stored there, its final
+    performance at 200,000 steps is above every other scheme's at 100,000 (points, not intervals), so no verdict is
+    made at 200,000 steps."""
+    assert AT_200K["PP-N3-v0"] == ("MADDPG",), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
+    at200 = report.final_per_seed(short_runs, "PP-N3-v0", "MADDPG")
+    others = {lab: quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean() for lab in SIX if lab != "MADDPG"}
+    assert all(at200.mean() > v for v in others.values()), others
+    text = (BOOK / "reproduction.md").read_text()
+    assert (f"*At 200,000 steps (MADDPG only so far).* MADDPG {report.quote(at200)}, up from "
+            f"{quoted_values(short_runs, ('final@', 'PP-N3-v0', 'MADDPG', 100_000))[0].mean():.1f} at 100,000 steps") in text
+    assert "that is above every other scheme's 100,000-step value" in text
+    from is_core.train import reference_returns
+
+    heuristic = reference_returns("PP-N3-v0")["heuristic"]
+    assert at200.mean() < heuristic and f"still below the heuristic's {heuristic:.1f}, still rising" in text
+
+
 def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(short_runs):
     """Beyond the paper: MADDPG (no messages) on both Table 1 tasks (the table1-maddpg experiment) ends higher partially
     observable too; the gaps (report.observability_table, raw and normalised between each task's own references) and IS's
@@ -1736,28 +1777,31 @@ def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(sho
     assert f"ends higher partially observable too ({m['partially minus fully']} against IS's {i['partially minus fully']}," in beyond
 
 
-#: per PP N=2 scheme stored at 200,000 steps (trained from the start): the seeds whose first 100,000 steps repeat the stored
-#: 100,000-step run's every logged number (DIAL's stored 100,000-step run was trained where torch's kernels ran AVX512, and its
-#: seeds 3 and 4 part from the AVX2 runs, book/rerun.md); every one repeats the stored 50,000-step run, all five seeds
-PP_N2_200K_REPEATS_100K = {"MADDPG": (0, 1, 2, 3, 4), "DIAL": (0, 1, 2), "TarMAC": (0, 1, 2, 3, 4),
-                           "Comm-OA": (0, 1, 2, 3, 4), "ATOC": (0, 1, 2, 3, 4), "IS": (0, 1, 2, 3, 4)}
+#: per scheme stored at 200,000 steps on PP N=2 and PP N=3 (trained from the start): the seeds whose first 100,000 steps
+#: repeat the stored 100,000-step run's every logged number (DIAL's stored 100,000-step run on PP N=2 was trained where
+#: torch's kernels ran AVX512, and its seeds 3 and 4 part from the AVX2 runs, book/rerun.md); every one repeats the
+#: stored 50,000-step run, all five seeds
+REPEATS_100K = {("PP-N2-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N2-v0", "DIAL"): (0, 1, 2), ("PP-N2-v0", "TarMAC"): (0, 1, 2, 3, 4),
+                ("PP-N2-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N2-v0", "ATOC"): (0, 1, 2, 3, 4), ("PP-N2-v0", "IS"): (0, 1, 2, 3, 4),
+                ("PP-N3-v0", "MADDPG"): (0, 1, 2, 3, 4)}
 
 
-@pytest.mark.parametrize("label", PP_N2_200K)
-def test_pp_n2s_200k_runs_repeat_the_stored_runs_over_their_first_steps(label):
-    """The pages say which stored runs each PP N=2 run stored at 200,000 steps repeats: every logged number, seed by seed,
-    of the stored 100,000-step run over its first 100,000 steps (all five seeds but DIAL's 3 and 4), and of the stored
-    50,000-step run over its first 50,000 (all five)."""
+@pytest.mark.parametrize("env, label", [(e, lab) for e in AT_200K for lab in AT_200K[e]])
+def test_the_200k_runs_repeat_the_stored_runs_over_their_first_steps(env, label):
+    """The pages say which stored runs each run stored at 200,000 steps on PP N=2 and N=3 repeats: every logged number,
+    seed by seed, of the stored 100,000-step run over its first 100,000 steps (all five seeds but PP N=2 DIAL's 3 and 4),
+    and of the stored 50,000-step run over its first 50,000 (all five)."""
     from is_core.runs import load_metrics
 
     timing = ["env_steps_per_s", "wall_time_s", "cpu_time_s"]
-    new = load_metrics(BOOK / "results" / PP_N2_RUNS_200K[label])
+    run = runs_200k(env)[label]
+    new = load_metrics(BOOK / "results" / run)
     assert new["step"].max() == 200_000
-    for steps, seeds in ((100_000, PP_N2_200K_REPEATS_100K[label]), (50_000, (0, 1, 2, 3, 4))):
-        old = load_metrics(BOOK / "results" / PP_N2_RUNS_200K[label].replace("__200000steps__", f"__{steps}steps__"))
+    for steps, seeds in ((100_000, REPEATS_100K[env, label]), (50_000, (0, 1, 2, 3, 4))):
+        old = load_metrics(BOOK / "results" / run.replace("__200000steps__", f"__{steps}steps__"))
         assert old["step"].max() == steps
         cols = [c for c in old.columns if c not in timing]  # the stored 50,000-step runs predate the CPU-time column
         cut = new[new["step"] <= steps][cols]
         same = tuple(seed for seed in range(5) if cut[cut["seed"] == seed].reset_index(drop=True).equals(
             old[old["seed"] == seed][cols].reset_index(drop=True)))
-        assert same == seeds, f"{label}: the seeds repeating the stored {steps:,}-step run are {same}"
+        assert same == seeds, f"{label} on {env}: the seeds repeating the stored {steps:,}-step run are {same}"
