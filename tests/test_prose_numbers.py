@@ -47,7 +47,7 @@ PP_N2_100K = SIX
 PP_N2_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
 #: and on PP N=3 (its other schemes are quoted at 100,000 steps, the budget all six reached there)
-PP_N3_200K = ("MADDPG",)
+PP_N3_200K = ("MADDPG", "Comm-OA")
 #: per setting, the schemes stored at 200,000 steps where the others stopped at 100,000
 AT_200K = {"PP-N2-v0": PP_N2_200K, "PP-N3-v0": PP_N3_200K}
 
@@ -1729,22 +1729,29 @@ def test_the_pp_n2_200k_bullet_ranks_the_six_as_the_stored_runs_do(short_runs):
     assert "at twice the budget every interval contains zero, ATOC has the highest mean, above the heuristic's, and IS the second," in text
 
 
-def test_the_pp_n3_200k_bullet_puts_maddpg_above_every_other_schemes_100k_value(short_runs):
-    """book/reproduction.md's PP N=3 200,000-step bullet: while MADDPG is the only scheme stored there, its final
-    performance at 200,000 steps is above every other scheme's at 100,000 (points, not intervals), so no verdict is
-    made at 200,000 steps."""
-    assert AT_200K["PP-N3-v0"] == ("MADDPG",), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
-    at200 = report.final_per_seed(short_runs, "PP-N3-v0", "MADDPG")
-    others = {lab: quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean() for lab in SIX if lab != "MADDPG"}
-    assert all(at200.mean() > v for v in others.values()), others
-    text = (BOOK / "reproduction.md").read_text()
-    assert (f"*At 200,000 steps (MADDPG only so far).* MADDPG {report.quote(at200)}, up from "
-            f"{quoted_values(short_runs, ('final@', 'PP-N3-v0', 'MADDPG', 100_000))[0].mean():.1f} at 100,000 steps") in text
-    assert "that is above every other scheme's 100,000-step value" in text
+def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_100k_values(short_runs):
+    """book/reproduction.md's PP N=3 200,000-step bullet: each scheme stored there with its seeds' final performances,
+    below the heuristic; each above every other scheme's final performance at 100,000 steps (points, not intervals),
+    so the 100,000-step comparisons say nothing of where the others will be at 200,000; Comm-OA minus MADDPG there
+    contains zero and is wider than claim 1's margin (inconclusive)."""
     from is_core.train import reference_returns
 
+    labels = AT_200K["PP-N3-v0"]
+    assert labels == ("MADDPG", "Comm-OA"), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
+    text = (BOOK / "reproduction.md").read_text()
+    bullet = next(line for line in text.splitlines() if line.startswith("  - *At 200,000 steps (MADDPG and Comm-OA so far).*"))
     heuristic = reference_returns("PP-N3-v0")["heuristic"]
-    assert at200.mean() < heuristic and f"still below the heuristic's {heuristic:.1f}, still rising" in text
+    at200 = {lab: report.final_per_seed(short_runs, "PP-N3-v0", lab) for lab in labels}
+    others = {lab: quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean() for lab in SIX if lab not in labels}
+    for lab, x in at200.items():
+        assert others and all(x.mean() > v for v in others.values()) and x.mean() < heuristic, (lab, x.mean(), others)
+        assert f"{lab} {report.quote(x)} (" + ", ".join(f"{v:.1f}" for v in x) + ")" in bullet
+    assert f"both still rising and below the heuristic's {heuristic:.1f}" in bullet
+    assert "both above every other scheme's 100,000-step value" in bullet
+    d, lo, hi = report.difference_ci(*quoted_values(short_runs, ("diff", "PP-N3-v0", "Comm-OA", "MADDPG")))
+    margin = report.margin_of("PP-N3-v0", {"PP-N3-v0": reference_returns("PP-N3-v0")})
+    assert lo < 0 < hi and hi - lo > 2 * margin
+    assert f"wider than the margin of $\\pm {margin:.1f}$, so claim 1 on PP $N=3$ stays *inconclusive* at 200,000 steps" in bullet
 
 
 def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(short_runs):
@@ -1783,7 +1790,7 @@ def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(sho
 #: stored 50,000-step run, all five seeds
 REPEATS_100K = {("PP-N2-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N2-v0", "DIAL"): (0, 1, 2), ("PP-N2-v0", "TarMAC"): (0, 1, 2, 3, 4),
                 ("PP-N2-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N2-v0", "ATOC"): (0, 1, 2, 3, 4), ("PP-N2-v0", "IS"): (0, 1, 2, 3, 4),
-                ("PP-N3-v0", "MADDPG"): (0, 1, 2, 3, 4)}
+                ("PP-N3-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N3-v0", "Comm-OA"): (0, 1, 2, 3, 4)}
 
 
 @pytest.mark.parametrize("env, label", [(e, lab) for e in AT_200K for lab in AT_200K[e]])
