@@ -67,7 +67,7 @@ PROFILES: ProfileTable = {
                  "longer_profile": "short-100k", "longer_experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4", "fig3-cn-n3", "fig3-tj-n3",
                                                                              "fig3-tj-n4"],
                  # and the panel with runs stored past 100,000 steps, each scheme at its longest budget
-                 "longest_profile": "short-300k", "longest_experiments": ["fig3-pp-n2", "fig3-pp-n4"],
+                 "longest_profile": "short-300k", "longest_experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4"],
                  "between_profiles": ["short-200k"]},
         # Table 1 and Fig. 5 evaluate the weights of each seed's longest stored IS run (the ones store keeps)
         "fig5": {"experiments": ["table1"], "env": "PP-N3-v0", "profile": "short", "results": "book/results",
