@@ -47,7 +47,7 @@ PP_N2_100K = SIX
 PP_N2_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
 #: and on PP N=3 (its other schemes are quoted at 100,000 steps, the budget all six reached there)
-PP_N3_200K = ("MADDPG", "Comm-OA")
+PP_N3_200K = ("MADDPG", "DIAL", "Comm-OA")
 #: per setting, the schemes stored at 200,000 steps where the others stopped at 100,000
 AT_200K = {"PP-N2-v0": PP_N2_200K, "PP-N3-v0": PP_N3_200K}
 
@@ -1732,25 +1732,28 @@ def test_the_pp_n2_200k_bullet_ranks_the_six_as_the_stored_runs_do(short_runs):
 def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_100k_values(short_runs):
     """book/reproduction.md's PP N=3 200,000-step bullet: each scheme stored there with its seeds' final performances,
     below the heuristic; each above every other scheme's final performance at 100,000 steps (points, not intervals),
-    so the 100,000-step comparisons say nothing of where the others will be at 200,000; Comm-OA minus MADDPG there
-    contains zero and is wider than claim 1's margin (inconclusive)."""
+    so the 100,000-step comparisons say nothing of where the others will be at 200,000; DIAL and Comm-OA minus MADDPG
+    there contain zero (claim 2 inconclusive, and claim 1 too, its interval wider than the margin)."""
     from is_core.train import reference_returns
 
     labels = AT_200K["PP-N3-v0"]
-    assert labels == ("MADDPG", "Comm-OA"), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
+    assert labels == ("MADDPG", "DIAL", "Comm-OA"), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
     text = (BOOK / "reproduction.md").read_text()
-    bullet = next(line for line in text.splitlines() if line.startswith("  - *At 200,000 steps (MADDPG and Comm-OA so far).*"))
+    bullet = next(line for line in text.splitlines() if line.startswith("  - *At 200,000 steps (MADDPG, DIAL and Comm-OA so far).*"))
     heuristic = reference_returns("PP-N3-v0")["heuristic"]
     at200 = {lab: report.final_per_seed(short_runs, "PP-N3-v0", lab) for lab in labels}
     others = {lab: quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean() for lab in SIX if lab not in labels}
     for lab, x in at200.items():
         assert others and all(x.mean() > v for v in others.values()) and x.mean() < heuristic, (lab, x.mean(), others)
-        assert f"{lab} {report.quote(x)} (" + ", ".join(f"{v:.1f}" for v in x) + ")" in bullet
-    assert f"both still rising and below the heuristic's {heuristic:.1f}" in bullet
-    assert "both above every other scheme's 100,000-step value" in bullet
-    d, lo, hi = report.difference_ci(*quoted_values(short_runs, ("diff", "PP-N3-v0", "Comm-OA", "MADDPG")))
+        at100 = quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean()
+        assert f"{lab} {report.quote(x)} (" + ", ".join(f"{v:.1f}" for v in x) + f"), up from {at100:.1f}" in bullet
+    assert f"all three still rising and below the heuristic's {heuristic:.1f}" in bullet
+    assert "all three above every other scheme's 100,000-step value" in bullet
     margin = report.margin_of("PP-N3-v0", {"PP-N3-v0": reference_returns("PP-N3-v0")})
-    assert lo < 0 < hi and hi - lo > 2 * margin
+    for lab in ("DIAL", "Comm-OA"):
+        d, lo, hi = report.difference_ci(*quoted_values(short_runs, ("diff", "PP-N3-v0", lab, "MADDPG")))
+        assert lo < 0 < hi and hi - lo > 2 * margin, lab
+    assert "DIAL's lead over MADDPG (claim 2) is *inconclusive* at 200,000 steps as at 100,000" in bullet
     assert f"wider than the margin of $\\pm {margin:.1f}$, so claim 1 on PP $N=3$ stays *inconclusive* at 200,000 steps" in bullet
 
 
@@ -1790,7 +1793,8 @@ def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(sho
 #: stored 50,000-step run, all five seeds
 REPEATS_100K = {("PP-N2-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N2-v0", "DIAL"): (0, 1, 2), ("PP-N2-v0", "TarMAC"): (0, 1, 2, 3, 4),
                 ("PP-N2-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N2-v0", "ATOC"): (0, 1, 2, 3, 4), ("PP-N2-v0", "IS"): (0, 1, 2, 3, 4),
-                ("PP-N3-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N3-v0", "Comm-OA"): (0, 1, 2, 3, 4)}
+                ("PP-N3-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N3-v0", "DIAL"): (0, 1, 2, 3, 4),
+                ("PP-N3-v0", "Comm-OA"): (0, 1, 2, 3, 4)}
 
 
 @pytest.mark.parametrize("env, label", [(e, lab) for e in AT_200K for lab in AT_200K[e]])
