@@ -45,7 +45,9 @@ PP_N2_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000 steps as well; their first 100,000 steps repeat the
 #: stored 100,000-step runs bit for bit)
 PP_N2_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
-SLUGS = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc", "IS": "is-H5"}
+#: the schemes' labels in the book -> their run folders' scheme part
+FOLDER_SCHEME = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc",
+                 "IS": "is-H5", "MADDPG-p": "maddpg_p-H5"}
 #: and on PP N=3 (its other schemes are quoted at 100,000 steps, the budget all six reached there)
 PP_N3_200K = ("MADDPG", "DIAL", "Comm-OA")
 #: per setting, the schemes stored at 200,000 steps where the others stopped at 100,000
@@ -54,12 +56,11 @@ AT_200K = {"PP-N2-v0": PP_N2_200K, "PP-N3-v0": PP_N3_200K}
 
 def runs_200k(env: str) -> dict[str, str]:
     """Label -> the 200,000-step run folder of each scheme :data:`AT_200K` stores at 200,000 steps on ``env``."""
-    return {lab: f"{env}__{SLUGS[lab]}__200000steps__seeds0-1-2-3-4__short" for lab in AT_200K[env]}
+    return {lab: f"{env}__{FOLDER_SCHEME[lab]}__200000steps__seeds0-1-2-3-4__short" for lab in AT_200K[env]}
 
 
 PP_N2_RUNS_200K = runs_200k("PP-N2-v0")
 PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
-PP_N3_RUNS_200K = runs_200k("PP-N3-v0")
 
 
 def at_100k(quantities: list[tuple]) -> list[tuple]:
@@ -1013,10 +1014,6 @@ def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_run
             f"{tj.loc['MADDPG', 'gain'].split()[0]}, neither told apart from zero) and a run of IS beats one of MADDPG in {p3:.0%} of the pairs") in text
 
 
-#: the schemes' labels in the book -> their run folders' scheme part
-FOLDER_SCHEME = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc",
-                 "IS": "is-H5", "MADDPG-p": "maddpg_p-H5"}
-
 
 def _cost_rows():
     """The Fig. 3 cost table's rows: (setting, runs, job time) cells."""
@@ -1751,7 +1748,7 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
     assert "all three above every other scheme's 100,000-step value" in bullet
     margin = report.margin_of("PP-N3-v0", {"PP-N3-v0": reference_returns("PP-N3-v0")})
     for lab in ("DIAL", "Comm-OA"):
-        d, lo, hi = report.difference_ci(*quoted_values(short_runs, ("diff", "PP-N3-v0", lab, "MADDPG")))
+        _, lo, hi = report.difference_ci(*quoted_values(short_runs, ("diff", "PP-N3-v0", lab, "MADDPG")))
         assert lo < 0 < hi and hi - lo > 2 * margin, lab
     assert "DIAL's lead over MADDPG (claim 2) is *inconclusive* at 200,000 steps as at 100,000" in bullet
     assert f"wider than the margin of $\\pm {margin:.1f}$, so claim 1 on PP $N=3$ stays *inconclusive* at 200,000 steps" in bullet
@@ -1816,3 +1813,8 @@ def test_the_200k_runs_repeat_the_stored_runs_over_their_first_steps(env, label)
         same = tuple(seed for seed in range(5) if cut[cut["seed"] == seed].reset_index(drop=True).equals(
             old[old["seed"] == seed][cols].reset_index(drop=True)))
         assert same == seeds, f"{label} on {env}: the seeds repeating the stored {steps:,}-step run are {same}"
+    if env == "PP-N3-v0":  # book/rerun.md names them (PP N=2's are named in its own sentences)
+        names = AT_200K[env]
+        listed = ", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else names[0]
+        assert (f"PP $N=3$'s {listed}, trained from the start to 200,000 steps on 2026-12-24 on an AVX2 machine, repeat"
+                in (BOOK / "rerun.md").read_text())
