@@ -69,7 +69,8 @@ PROFILES: ProfileTable = {
                  # and the panel with runs stored past 100,000 steps, each scheme at its longest budget
                  "longest_profile": "short-300k", "longest_experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4"],
                  "between_profiles": ["short-200k"]},
-        # Table 1 and Fig. 5 evaluate the weights of each seed's longest stored IS run (the ones store keeps)
+        # Table 1 and Fig. 5 evaluate the weights of each seed's longest stored IS run up to short-100k (the ones store
+        # keeps: is_core.experiments.TABLE1_STEPS, the longest budget both of Table 1's tasks are stored at)
         "fig5": {"experiments": ["table1"], "env": "PP-N3-v0", "profile": "short", "results": "book/results",
                  "train_missing": False, "longer_profile": "short-100k"},
         "table1": {"experiments": ["table1"], "profile": "short", "results": "book/results", "train_missing": False,

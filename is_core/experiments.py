@@ -303,12 +303,25 @@ def run_costs(df: pd.DataFrame) -> pd.DataFrame:
 WEIGHTS_ON_EVERY_RUN = ("PP-N2-v0",)
 
 
+#: Table 1's two tasks (fully and partially observable PP N=3) and the one budget at which its pages
+#: evaluate IS on both: the longest budget both are stored at (the book profile's ``longer_profile`` of
+#: the table1 and fig5 notebooks, ``short-100k``; a test checks the two agree). An IS run on either
+#: task past that budget is drawn from its metrics only (Fig. 3, the verdicts), so that Table 1, Fig. 5
+#: and the imagination analysis keep comparing the two tasks at equal steps; raise it once both are
+#: stored further.
+TABLE1_TASKS, TABLE1_STEPS = ("PP-N3-v0", "PP-N3-PO-v0"), 100_000
+
+
 def book_reads_weights(cfg: TrainConfig) -> bool:
     """Whether a page of the book evaluates this run's weights, so that ``book/results`` keeps them:
     every run on :data:`WEIGHTS_ON_EVERY_RUN`, and IS with H = 5 and attention on every setting (the
-    imagination analysis, Table 1, Fig. 5 and the reproduction page's message ablation read it).
-    Every other run is drawn from its ``config.json`` and ``metrics.csv`` alone."""
-    return cfg.env in WEIGHTS_ON_EVERY_RUN or (cfg.scheme == "is" and cfg.horizon == 5 and cfg.attention)
+    imagination analysis, Table 1, Fig. 5 and the reproduction page's message ablation read it), on
+    :data:`TABLE1_TASKS` up to :data:`TABLE1_STEPS` only. Every other run is drawn from its
+    ``config.json`` and ``metrics.csv`` alone."""
+    if cfg.env in WEIGHTS_ON_EVERY_RUN:
+        return True
+    return (cfg.scheme == "is" and cfg.horizon == 5 and cfg.attention
+            and (cfg.env not in TABLE1_TASKS or cfg.total_steps <= TABLE1_STEPS))
 
 
 def supersedes(longer: TrainConfig, shorter: TrainConfig) -> bool:
@@ -322,11 +335,12 @@ def supersedes(longer: TrainConfig, shorter: TrainConfig) -> bool:
 
 def weights_kept(runs: Iterable[Path]) -> dict[str, bool]:
     """For each finished run folder of ``runs``: does ``book/results`` keep its ``weights.pt``?
-    Where :func:`book_reads_weights`, unless a longer stored run :func:`supersedes` it (the pages
-    evaluate the longest run of a variant, and two copies of its networks would double the
-    weight the book carries in git)."""
+    Where :func:`book_reads_weights`, unless a longer stored run whose weights a page reads too
+    :func:`supersedes` it (the pages evaluate the longest run of a variant, and two copies of its
+    networks would double the weight the book carries in git)."""
     configs = {Path(r).name: load_config(r) for r in runs}
-    return {name: book_reads_weights(cfg) and not any(supersedes(other, cfg) for other in configs.values())
+    read = [cfg for cfg in configs.values() if book_reads_weights(cfg)]
+    return {name: book_reads_weights(cfg) and not any(supersedes(other, cfg) for other in read)
             for name, cfg in configs.items()}
 
 

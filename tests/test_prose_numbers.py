@@ -49,7 +49,7 @@ PP_N2_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 FOLDER_SCHEME = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc",
                  "IS": "is-H5", "MADDPG-p": "maddpg_p-H5"}
 #: and on PP N=3 (its other schemes are quoted at 100,000 steps, the budget all six reached there)
-PP_N3_200K = ("MADDPG", "DIAL", "Comm-OA")
+PP_N3_200K = ("MADDPG", "DIAL", "Comm-OA", "IS")
 #: per setting, the schemes stored at 200,000 steps where the others stopped at 100,000
 AT_200K = {"PP-N2-v0": PP_N2_200K, "PP-N3-v0": PP_N3_200K}
 
@@ -184,7 +184,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final@", "PP-N4-v0", "IS (no attention)", 50_000)]
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000)]
     ),
-    "experiments/fig5.md": [("final", "PP-N3-v0", "IS")],
+    "experiments/fig5.md": at_100k([("final", "PP-N3-v0", "IS")]),
     "experiments/fig6.md": at_100k(
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
@@ -200,6 +200,21 @@ QUOTED: dict[str, list[tuple]] = {
 @pytest.fixture(scope="module")
 def short_runs():
     return load_results(BOOK / "results", recipe="short")
+
+
+@pytest.fixture(scope="module")
+def table1_runs():
+    """The runs the table1 notebook reads under the book profile, its own calls: IS on both tasks and MADDPG beside
+    it (``baseline_experiments``), each seed from its longest run up to the profile's ``longer_profile``
+    (is_core.experiments.TABLE1_STEPS, where both tasks are stored), not the longest stored (IS on the fully
+    observable task is stored at 200,000 steps too, without weights)."""
+    from is_core.book import PROFILES
+    from is_core.sweep import runs_to_evaluate
+
+    p = PROFILES["book"]["table1"]
+    args = (p["profile"], BOOK / "results", p["longer_profile"])
+    base = runs_to_evaluate(["table1-maddpg"], *args, schemes=["maddpg"], train_missing=False)
+    return pd.concat([base, runs_to_evaluate(p["experiments"], *args, train_missing=False)], ignore_index=True)
 
 
 def quoted_values(df, quantity: tuple) -> tuple:
@@ -276,10 +291,10 @@ def test_quantities_that_quote_alike_are_each_quoted(page, short_runs):
     assert not short, f"book/{page} quotes a string fewer times than the quantities that give it:\n" + "\n".join(short)
 
 
-def test_the_reproduction_page_quotes_table1s_weights_as_the_stored_is_runs_give_them(short_runs):
+def test_the_reproduction_page_quotes_table1s_weights_as_the_stored_is_runs_give_them(table1_runs):
     from is_core.experiments import TABLE1_NAMES, table1_weights
 
-    runs = short_runs[short_runs["env"].isin(list(TABLE1_NAMES))]
+    runs = table1_runs[table1_runs["env"].isin(list(TABLE1_NAMES)) & (table1_runs["label"] == "IS")]
     table = table1_weights(BOOK / "results", runs)  # evaluates the stored weights, 10 episodes per seed
     text = (BOOK / "reproduction.md").read_text()
     for name, row in table.iterrows():
@@ -1730,13 +1745,15 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
     """book/reproduction.md's PP N=3 200,000-step bullet: each scheme stored there with its seeds' final performances,
     below the heuristic; each above every other scheme's final performance at 100,000 steps (points, not intervals),
     so the 100,000-step comparisons say nothing of where the others will be at 200,000; DIAL and Comm-OA minus MADDPG
-    there contain zero (claim 2 inconclusive, and claim 1 too, its interval wider than the margin)."""
+    there contain zero (claim 2 inconclusive, and claim 1 too, its interval wider than the margin); IS minus MADDPG
+    is above zero and IS minus DIAL and Comm-OA contain zero (claim 7 inconclusive)."""
     from is_core.train import reference_returns
 
     labels = AT_200K["PP-N3-v0"]
-    assert labels == ("MADDPG", "DIAL", "Comm-OA"), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
+    assert labels == ("MADDPG", "DIAL", "Comm-OA", "IS"), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
+    listed = ", ".join(labels[:-1]) + " and " + labels[-1]
     text = (BOOK / "reproduction.md").read_text()
-    bullet = next(line for line in text.splitlines() if line.startswith("  - *At 200,000 steps (MADDPG, DIAL and Comm-OA so far).*"))
+    bullet = next(line for line in text.splitlines() if line.startswith(f"  - *At 200,000 steps ({listed} so far).*"))
     heuristic = reference_returns("PP-N3-v0")["heuristic"]
     at200 = {lab: report.final_per_seed(short_runs, "PP-N3-v0", lab) for lab in labels}
     others = {lab: quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean() for lab in SIX if lab not in labels}
@@ -1744,17 +1761,24 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
         assert others and all(x.mean() > v for v in others.values()) and x.mean() < heuristic, (lab, x.mean(), others)
         at100 = quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean()
         assert f"{lab} {report.quote(x)} (" + ", ".join(f"{v:.1f}" for v in x) + f"), up from {at100:.1f}" in bullet
-    assert f"all three still rising and below the heuristic's {heuristic:.1f}" in bullet
-    assert "all three above every other scheme's 100,000-step value" in bullet
+    assert f"all four still rising and below the heuristic's {heuristic:.1f}" in bullet
+    assert f"two of IS's seeds end above it" in bullet and (at200["IS"] > heuristic).sum() == 2
+    assert "all four above every other scheme's 100,000-step value" in bullet
     margin = report.margin_of("PP-N3-v0", {"PP-N3-v0": reference_returns("PP-N3-v0")})
-    for lab in ("DIAL", "Comm-OA"):
-        _, lo, hi = report.difference_ci(*quoted_values(short_runs, ("diff", "PP-N3-v0", lab, "MADDPG")))
-        assert lo < 0 < hi and hi - lo > 2 * margin, lab
+    ci = {q[2:]: report.difference_ci(*quoted_values(short_runs, q)) for q in diffs_200k("PP-N3-v0")}
+    assert all(report.final_pair(short_runs, "PP-N3-v0", *pair)[2] == 200_000 for pair in ci)
+    for pair in (("DIAL", "MADDPG"), ("Comm-OA", "MADDPG")):
+        _, lo, hi = ci[pair]
+        assert lo < 0 < hi and hi - lo > 2 * margin, pair
     assert "DIAL's lead over MADDPG (claim 2) is *inconclusive* at 200,000 steps as at 100,000" in bullet
     assert f"wider than the margin of $\\pm {margin:.1f}$, so claim 1 on PP $N=3$ stays *inconclusive* at 200,000 steps" in bullet
+    assert ci["IS", "MADDPG"][1] > 0 and all(ci["IS", b][1] < 0 < ci["IS", b][2] for b in ("DIAL", "Comm-OA"))
+    at100 = report.quote_difference(*quoted_values(short_runs, ("diff@", "PP-N3-v0", "IS", "MADDPG", 100_000)))
+    assert f"above zero as at 100,000 steps ({at100})" in bullet
+    assert "IS outperforms MADDPG and is not told apart from the communication baselines stored there, and claim 7 stays *inconclusive*" in bullet
+    assert "All four were trained from the start on 2026-12-24" in bullet
 
-
-def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(short_runs):
+def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(table1_runs):
     """Beyond the paper: MADDPG (no messages) on both Table 1 tasks (the table1-maddpg experiment) ends higher partially
     observable too; the gaps (report.observability_table, raw and normalised between each task's own references) and IS's
     lead over MADDPG on each task, as the Table 1, reproduction and beyond-the-paper pages quote them."""
@@ -1762,17 +1786,17 @@ def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(sho
     from is_core.train import reference_returns
 
     envs = ["PP-N3-v0", "PP-N3-PO-v0"]
-    t = observability_table(short_runs, ["MADDPG", "IS"], *envs, references={e: reference_returns(e) for e in envs}).set_index("scheme")
+    t = observability_table(table1_runs, ["MADDPG", "IS"], *envs, references={e: reference_returns(e) for e in envs}).set_index("scheme")
     assert (t["steps"] == 100_000).all() and (t["seeds"] == 5).all() and (t["low"] > 0).all()  # both gaps above zero
     m, i = t.loc["MADDPG"], t.loc["IS"]
-    lead = {e: report.quote_difference(*report.final_pair(short_runs, e, "IS", "MADDPG")[:2]) for e in envs}
-    assert all(report.final_pair(short_runs, e, "IS", "MADDPG")[2] == 100_000 for e in envs)
+    lead = {e: report.quote_difference(*report.final_pair(table1_runs, e, "IS", "MADDPG")[:2]) for e in envs}
+    assert all(report.final_pair(table1_runs, e, "IS", "MADDPG")[2] == 100_000 for e in envs)
     table1 = " ".join((BOOK / "experiments" / "table1.md").read_text().split())
     assert (f"ends higher partially observable too: {m['partially observable']} against {m['fully observable']} fully observable at 100,000 steps, "
             f"partially minus fully {m['partially minus fully']}, beside IS's {i['partially minus fully']} (with each task's return normalised "
             f"between its random actions and its own heuristic, {m['normalised, partially minus fully']} and {i['normalised, partially minus fully']};") in table1
     assert f"IS is ahead of MADDPG on both tasks by about as much, {lead['PP-N3-PO-v0']} partially and {lead['PP-N3-v0']} fully observable" in table1
-    a, b = (report.final_pair(short_runs, e, "IS", "MADDPG")[:2] for e in envs)
+    a, b = (report.final_pair(table1_runs, e, "IS", "MADDPG")[:2] for e in envs)
     (da, la, ha), (db, lb, hb) = report.difference_ci(*a), report.difference_ci(*b)
     assert la > 0 and lb > 0  # "ahead on both"
     assert abs(db - da) < min(ha - la, hb - lb) / 2 and f"the two leads differ by {abs(db - da):.1f}, less than half the width" in table1
@@ -1791,7 +1815,7 @@ def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(sho
 REPEATS_100K = {("PP-N2-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N2-v0", "DIAL"): (0, 1, 2), ("PP-N2-v0", "TarMAC"): (0, 1, 2, 3, 4),
                 ("PP-N2-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N2-v0", "ATOC"): (0, 1, 2, 3, 4), ("PP-N2-v0", "IS"): (0, 1, 2, 3, 4),
                 ("PP-N3-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N3-v0", "DIAL"): (0, 1, 2, 3, 4),
-                ("PP-N3-v0", "Comm-OA"): (0, 1, 2, 3, 4)}
+                ("PP-N3-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N3-v0", "IS"): (0, 1, 2, 3, 4)}
 
 
 @pytest.mark.parametrize("env, label", [(e, lab) for e in AT_200K for lab in AT_200K[e]])

@@ -129,6 +129,39 @@ def test_store_moves_the_weights_of_a_run_a_longer_one_supersedes(tmp_path):
     assert not supersedes(a.replace(horizon=7), b) and not supersedes(a.replace(action_reg=1e-3), b)
 
 
+def test_is_runs_past_table1s_budget_on_its_tasks_keep_no_weights_and_supersede_nothing(tmp_path):
+    """Table 1 compares IS on the fully and partially observable PP N=3 at one budget: an IS run
+    there past TABLE1_STEPS is stored without weights and leaves the run at that budget its own
+    (the 200,000-step PP N=3 run beside the 100,000-step one both tasks have); on every other setting
+    the longest IS run keeps them (PP N=4 at 300,000 steps)."""
+    from is_core.experiments import TABLE1_STEPS, TABLE1_TASKS, book_reads_weights, store_runs
+
+    res, keep = tmp_path / "results", tmp_path / "keep"
+    at = _fake_run(res, "PP-N3-v0", "is", TABLE1_STEPS, TABLE1_STEPS)
+    past = _fake_run(res, "PP-N3-v0", "is", 2 * TABLE1_STEPS, 2 * TABLE1_STEPS)
+    po = _fake_run(res, "PP-N3-PO-v0", "is", TABLE1_STEPS, TABLE1_STEPS)
+    n4 = _fake_run(res, "PP-N4-v0", "is", TABLE1_STEPS, TABLE1_STEPS)
+    n4_long = _fake_run(res, "PP-N4-v0", "is", 3 * TABLE1_STEPS, 3 * TABLE1_STEPS)
+    pp2_long = _fake_run(res, "PP-N2-v0", "is", 2 * TABLE1_STEPS, 2 * TABLE1_STEPS)
+    store_runs(res, keep)
+    assert [(r / "weights.pt").exists() for r in (at, past, po, n4, n4_long, pp2_long)] == [True, False, True, False, True, True]
+    assert (keep / past.name / "weights.pt").read_bytes() == b"weights.pt"
+    assert TABLE1_TASKS == ("PP-N3-v0", "PP-N3-PO-v0")
+    assert not book_reads_weights(load_config(past)) and book_reads_weights(load_config(n4_long))
+
+
+def test_table1s_budget_is_the_one_the_book_profile_reads_table1_and_fig5_at():
+    """The store's budget for Table 1's weights and the notebooks' longer profile are one number:
+    raised alone, the notebooks would look for weights the store had moved away (or keep two copies)."""
+    from is_core.book import PROFILES
+    from is_core.experiments import TABLE1_STEPS
+    from is_core.sweep import EXPERIMENTS, PROFILES as SWEEP
+
+    for notebook in ("table1", "fig5"):
+        assert SWEEP[PROFILES["book"][notebook]["longer_profile"]].steps == TABLE1_STEPS, notebook
+    assert sorted({r.env for r in EXPERIMENTS["table1"].requests}) == ["PP-N3-PO-v0", "PP-N3-v0"]
+
+
 def test_table1_reads_the_longest_is_run_of_each_setting():
     """Table 1 evaluates one IS run per setting: the one that reached the most steps, whose weights
     the store keeps, whatever the order of the folders."""
