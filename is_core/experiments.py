@@ -256,14 +256,30 @@ def longest_run(df: pd.DataFrame, label: str) -> pd.Series:
     return ends.sort_values(["env", "step", "run"], ascending=[True, False, True]).groupby("env")["run"].first()
 
 
+def at_equal_steps(df: pd.DataFrame, label: str) -> pd.Series:
+    """Per environment (the index), the longest run of ``label`` in ``df`` among those that end at
+    or before the budget every environment reaches (the shortest of the environments' longest runs),
+    so that the cases of Table 1 are compared at equal steps: with IS stored at 200,000 steps fully
+    observable and at 100,000 partially observable, both cases' 100,000-step runs. An environment
+    with no run that short gives its shortest (the nearest to equal steps)."""
+    ends = df[df["label"] == label].groupby(["env", "run"], as_index=False)["step"].max()
+    if ends.empty:
+        return longest_run(df, label)
+    common = ends.groupby("env")["step"].max().min()
+    fits = ends[ends["step"] <= common]
+    short = ends[~ends["env"].isin(fits["env"])].sort_values(["env", "step", "run"]).groupby("env")["run"].first()
+    return pd.concat([longest_run(df[df["run"].isin(fits["run"])], label), short]).sort_index()
+
+
 def table1_weights(root: str | Path, df: pd.DataFrame, episodes: int = 10) -> pd.DataFrame:
     """Our Table 1: the averaged attention weights of the IS runs in ``df`` (one row per environment:
-    its longest run, the one whose weights :func:`weights_kept` keeps)."""
+    its run at the longest budget both cases reach, :func:`at_equal_steps`, whose weights
+    :func:`weights_kept` keeps)."""
     from .train import evaluate, load_learner
 
     root = resolve_results(root)
     weights = {}
-    runs = longest_run(df, "IS")
+    runs = at_equal_steps(df, "IS")
     for env, run in runs.items():
         learner, cfg = load_learner(root / run)
         record = evaluate(learner, env, cfg.seeds, episodes, cfg.eval_seed, record=True)

@@ -1741,6 +1741,23 @@ def test_the_pp_n2_200k_bullet_ranks_the_six_as_the_stored_runs_do(short_runs):
     assert "at twice the budget every interval contains zero, ATOC has the highest mean, above the heuristic's, and IS the second," in text
 
 
+def test_the_fig3_pages_third_figure_names_the_pp_n3_schemes_stored_at_200k():
+    """fig3.md's sentence on the third figure (each scheme at its longest run) names PP N=3's schemes stored at
+    200,000 steps, how many are left at 100,000, and the differences judged at 200,000 (diffs_200k)."""
+    labels = AT_200K["PP-N3-v0"]
+    words = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five"}
+    listed = ", ".join(labels[:-1]) + " and " + labels[-1]
+    text = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert f"on PP $N=3$ {listed} at 200,000 steps beside the other {words[6 - len(labels)]}'s 100,000-step runs" in text
+    pairs = [q[2:] for q in diffs_200k("PP-N3-v0")]
+    over_maddpg, is_over = [a for a, b in pairs if b == "MADDPG"], [b for a, b in pairs if a == "IS" and b != "MADDPG"]
+    assert len(over_maddpg) + len(is_over) == len(pairs) and over_maddpg and is_over
+
+    def names(xs):
+        return ", ".join(xs[:-1]) + " and " + xs[-1] if len(xs) > 1 else xs[0]
+    assert f"on PP $N=3$ 200,000 for {names(over_maddpg)} minus MADDPG and IS minus {names(is_over)}, 100,000 for the rest;" in text
+
+
 def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_100k_values(short_runs):
     """book/reproduction.md's PP N=3 200,000-step bullet: each scheme stored there with its seeds' final performances,
     below the heuristic; each above every other scheme's final performance at 100,000 steps (points, not intervals),

@@ -174,6 +174,20 @@ def test_table1_reads_the_longest_is_run_of_each_setting():
     assert longest_run(df, "IS").to_dict() == {"A": "a100", "B": "b1"}
 
 
+def test_table1_compares_its_cases_at_equal_steps():
+    """The fully observable case stored at 200 and 100 steps, the partially observable one at 100 and 50: both
+    read at 100; one case alone is read at its longest; a case with no run that short at its shortest."""
+    import pandas as pd
+
+    from is_core.experiments import at_equal_steps
+
+    df = pd.DataFrame({"env": ["F"] * 4 + ["P"] * 3, "label": ["IS"] * 6 + ["MADDPG"],
+                       "run": ["f200", "f200", "f100", "f100", "p100", "p50", "m"], "step": [100, 200, 50, 100, 100, 50, 900]})
+    assert at_equal_steps(df, "IS").to_dict() == {"F": "f100", "P": "p100"}
+    assert at_equal_steps(df[df["env"] == "F"], "IS").to_dict() == {"F": "f200"}
+    assert at_equal_steps(df[df["run"] != "f100"], "IS").to_dict() == {"F": "f200", "P": "p100"}  # the nearest to 100
+
+
 @pytest.mark.parametrize("notebook", ["table1", "fig5"])
 def test_the_runs_table1_and_fig5_evaluate_under_the_book_profile_hold_their_weights(notebook):
     """Under the book profile Table 1 and Fig. 5 read each seed's longest stored IS run (short and
