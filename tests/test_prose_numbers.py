@@ -1767,8 +1767,10 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
     from is_core.train import reference_returns
 
     labels = AT_200K["PP-N3-v0"]
-    assert labels == ("MADDPG", "DIAL", "Comm-OA", "IS"), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
+    assert labels in (("MADDPG", "DIAL", "Comm-OA", "IS"), ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")), \
+        "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
     listed = ", ".join(labels[:-1]) + " and " + labels[-1]
+    n = {4: "four", 5: "five"}[len(labels)]
     text = (BOOK / "reproduction.md").read_text()
     bullet = next(line for line in text.splitlines() if line.startswith(f"  - *At 200,000 steps ({listed} so far).*"))
     heuristic = reference_returns("PP-N3-v0")["heuristic"]
@@ -1778,9 +1780,9 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
         assert others and all(x.mean() > v for v in others.values()) and x.mean() < heuristic, (lab, x.mean(), others)
         at100 = quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean()
         assert f"{lab} {report.quote(x)} (" + ", ".join(f"{v:.1f}" for v in x) + f"), up from {at100:.1f}" in bullet
-    assert f"all four still rising and below the heuristic's {heuristic:.1f}" in bullet
+    assert f"all {n} still rising and below the heuristic's {heuristic:.1f}" in bullet
     assert f"two of IS's seeds end above it" in bullet and (at200["IS"] > heuristic).sum() == 2
-    assert "all four above every other scheme's 100,000-step value" in bullet
+    assert f"all {n} above every other scheme's 100,000-step value" in bullet
     margin = report.margin_of("PP-N3-v0", {"PP-N3-v0": reference_returns("PP-N3-v0")})
     ci = {q[2:]: report.difference_ci(*quoted_values(short_runs, q)) for q in diffs_200k("PP-N3-v0")}
     assert all(report.final_pair(short_runs, "PP-N3-v0", *pair)[2] == 200_000 for pair in ci)
@@ -1793,7 +1795,7 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
     at100 = report.quote_difference(*quoted_values(short_runs, ("diff@", "PP-N3-v0", "IS", "MADDPG", 100_000)))
     assert f"above zero as at 100,000 steps ({at100})" in bullet
     assert "IS outperforms MADDPG and is not told apart from the communication baselines stored there, and claim 7 stays *inconclusive*" in bullet
-    assert "All four were trained from the start on 2026-12-24" in bullet
+    assert f"All {n} were trained from the start on 2026-12-24" in bullet
 
 def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(table1_runs):
     """Beyond the paper: MADDPG (no messages) on both Table 1 tasks (the table1-maddpg experiment) ends higher partially
