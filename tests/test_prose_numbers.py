@@ -49,7 +49,7 @@ PP_N2_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 FOLDER_SCHEME = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc",
                  "IS": "is-H5", "MADDPG-p": "maddpg_p-H5"}
 #: and on PP N=3 (its other schemes are quoted at 100,000 steps, the budget all six reached there)
-PP_N3_200K = ("MADDPG", "DIAL", "Comm-OA", "IS")
+PP_N3_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
 #: per setting, the schemes stored at 200,000 steps where the others stopped at 100,000
 AT_200K = {"PP-N2-v0": PP_N2_200K, "PP-N3-v0": PP_N3_200K}
 
@@ -1748,7 +1748,9 @@ def test_the_fig3_pages_third_figure_names_the_pp_n3_schemes_stored_at_200k():
     words = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five"}
     listed = ", ".join(labels[:-1]) + " and " + labels[-1]
     text = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
-    assert f"on PP $N=3$ {listed} at 200,000 steps beside the other {words[6 - len(labels)]}'s 100,000-step runs" in text
+    left = [lab for lab in SIX if lab not in labels]
+    beside = f"{left[0]}'s 100,000-step run" if len(left) == 1 else f"the other {words[len(left)]}'s 100,000-step runs"
+    assert f"on PP $N=3$ {listed} at 200,000 steps beside {beside}" in text
     pairs = [q[2:] for q in diffs_200k("PP-N3-v0")]
     over_maddpg, is_over = [a for a, b in pairs if b == "MADDPG"], [b for a, b in pairs if a == "IS" and b != "MADDPG"]
     assert len(over_maddpg) + len(is_over) == len(pairs) and over_maddpg and is_over
@@ -1782,7 +1784,11 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
         assert f"{lab} {report.quote(x)} (" + ", ".join(f"{v:.1f}" for v in x) + f"), up from {at100:.1f}" in bullet
     assert f"all {n} still rising and below the heuristic's {heuristic:.1f}" in bullet
     assert f"two of IS's seeds end above it" in bullet and (at200["IS"] > heuristic).sum() == 2
-    assert f"all {n} above every other scheme's 100,000-step value" in bullet
+    if len(others) == 1:
+        (other, v), = others.items()
+        assert f"all {n} above {other}'s 100,000-step value, {v:.1f}: the comparisons with {other} at 100,000 steps" in bullet
+    else:
+        assert f"all {n} above every other scheme's 100,000-step value" in bullet
     margin = report.margin_of("PP-N3-v0", {"PP-N3-v0": reference_returns("PP-N3-v0")})
     ci = {q[2:]: report.difference_ci(*quoted_values(short_runs, q)) for q in diffs_200k("PP-N3-v0")}
     assert all(report.final_pair(short_runs, "PP-N3-v0", *pair)[2] == 200_000 for pair in ci)
@@ -1790,8 +1796,12 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
         _, lo, hi = ci[pair]
         assert lo < 0 < hi and hi - lo > 2 * margin, pair
     assert "DIAL's lead over MADDPG (claim 2) is *inconclusive* at 200,000 steps as at 100,000" in bullet
+    if "TarMAC" in labels:
+        _, lo, hi = ci["TarMAC", "MADDPG"]
+        tarmac = report.quote_difference(*quoted_values(short_runs, ("diff", "PP-N3-v0", "TarMAC", "MADDPG")))
+        assert lo < 0 < hi and f"and so is TarMAC's (claim 3), {tarmac}." in bullet
     assert f"wider than the margin of $\\pm {margin:.1f}$, so claim 1 on PP $N=3$ stays *inconclusive* at 200,000 steps" in bullet
-    assert ci["IS", "MADDPG"][1] > 0 and all(ci["IS", b][1] < 0 < ci["IS", b][2] for b in ("DIAL", "Comm-OA"))
+    assert ci["IS", "MADDPG"][1] > 0 and all(ci["IS", b][1] < 0 < ci["IS", b][2] for b in labels if b not in ("IS", "MADDPG"))
     at100 = report.quote_difference(*quoted_values(short_runs, ("diff@", "PP-N3-v0", "IS", "MADDPG", 100_000)))
     assert f"above zero as at 100,000 steps ({at100})" in bullet
     assert "IS outperforms MADDPG and is not told apart from the communication baselines stored there, and claim 7 stays *inconclusive*" in bullet
@@ -1834,7 +1844,8 @@ def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(tab
 REPEATS_100K = {("PP-N2-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N2-v0", "DIAL"): (0, 1, 2), ("PP-N2-v0", "TarMAC"): (0, 1, 2, 3, 4),
                 ("PP-N2-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N2-v0", "ATOC"): (0, 1, 2, 3, 4), ("PP-N2-v0", "IS"): (0, 1, 2, 3, 4),
                 ("PP-N3-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N3-v0", "DIAL"): (0, 1, 2, 3, 4),
-                ("PP-N3-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N3-v0", "IS"): (0, 1, 2, 3, 4)}
+                ("PP-N3-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N3-v0", "IS"): (0, 1, 2, 3, 4),
+                ("PP-N3-v0", "TarMAC"): (0, 1, 2, 3, 4)}
 
 
 @pytest.mark.parametrize("env, label", [(e, lab) for e in AT_200K for lab in AT_200K[e]])
