@@ -1807,6 +1807,23 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
     assert "IS outperforms MADDPG and is not told apart from the communication baselines stored there, and claim 7 stays *inconclusive*" in bullet
     assert f"All {n} were trained from the start on 2026-12-24" in bullet
 
+def test_the_table1_page_quotes_maddpgs_gap_at_200k(short_runs):
+    """MADDPG is stored at 200,000 steps on both Table 1 tasks (IS partially observable is not): the gap, read from
+    each seed's longest run, holds there, above zero, and table1.md quotes it with both tasks' final performances."""
+    from is_core.report import observability_table
+    from is_core.train import reference_returns
+
+    envs = ["PP-N3-v0", "PP-N3-PO-v0"]
+    t = observability_table(short_runs, ["MADDPG", "IS"], *envs, references={e: reference_returns(e) for e in envs}).set_index("scheme")
+    assert t.loc["MADDPG", "steps"] == 200_000 and t.loc["IS", "steps"] == 100_000 and t.loc["MADDPG", "low"] > 0
+    m = t.loc["MADDPG"]
+    trend = report.trend_table(short_runs[short_runs["label"] == "MADDPG"], envs=envs).set_index("setting")
+    assert (trend["steps"] == 200_000).all() and (trend["trend"] == "rising").all()
+    table1 = " ".join((BOOK / "experiments" / "table1.md").read_text().split())
+    assert (f"end at {m['partially observable']} partially and {m['fully observable']} fully observable, partially minus fully "
+            f"{m['partially minus fully']} (normalised {m['normalised, partially minus fully']}), both still rising") in table1
+
+
 def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(table1_runs):
     """Beyond the paper: MADDPG (no messages) on both Table 1 tasks (the table1-maddpg experiment) ends higher partially
     observable too; the gaps (report.observability_table, raw and normalised between each task's own references) and IS's
