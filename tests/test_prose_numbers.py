@@ -79,6 +79,11 @@ def diffs_200k(env: str) -> list[tuple]:
             + [("diff", env, "IS", b) for b in labels if b not in ("IS", "MADDPG") and "IS" in labels])
 
 
+def listed_names(names) -> str:
+    """Names as the prose lists them: "A", "A and B", "A, B and C"."""
+    return ", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else names[0]
+
+
 PP_N2_DIFFS_200K = diffs_200k("PP-N2-v0")
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
@@ -1746,18 +1751,14 @@ def test_the_fig3_pages_third_figure_names_the_pp_n3_schemes_stored_at_200k():
     200,000 steps, how many are left at 100,000, and the differences judged at 200,000 (diffs_200k)."""
     labels = AT_200K["PP-N3-v0"]
     words = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five"}
-    listed = ", ".join(labels[:-1]) + " and " + labels[-1]
     text = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     left = [lab for lab in SIX if lab not in labels]
     beside = f"{left[0]}'s 100,000-step run" if len(left) == 1 else f"the other {words[len(left)]}'s 100,000-step runs"
-    assert f"on PP $N=3$ {listed} at 200,000 steps beside {beside}" in text
+    assert f"on PP $N=3$ {listed_names(labels)} at 200,000 steps beside {beside}" in text
     pairs = [q[2:] for q in diffs_200k("PP-N3-v0")]
     over_maddpg, is_over = [a for a, b in pairs if b == "MADDPG"], [b for a, b in pairs if a == "IS" and b != "MADDPG"]
     assert len(over_maddpg) + len(is_over) == len(pairs) and over_maddpg and is_over
-
-    def names(xs):
-        return ", ".join(xs[:-1]) + " and " + xs[-1] if len(xs) > 1 else xs[0]
-    assert f"on PP $N=3$ 200,000 for {names(over_maddpg)} minus MADDPG and IS minus {names(is_over)}, 100,000 for the rest;" in text
+    assert f"on PP $N=3$ 200,000 for {listed_names(over_maddpg)} minus MADDPG and IS minus {listed_names(is_over)}, 100,000 for the rest;" in text
 
 
 def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_100k_values(short_runs):
@@ -1769,12 +1770,10 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
     from is_core.train import reference_returns
 
     labels = AT_200K["PP-N3-v0"]
-    assert labels in (("MADDPG", "DIAL", "Comm-OA", "IS"), ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")), \
-        "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
-    listed = ", ".join(labels[:-1]) + " and " + labels[-1]
-    n = {4: "four", 5: "five"}[len(labels)]
+    assert labels == ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS"), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
+    n = "five"
     text = (BOOK / "reproduction.md").read_text()
-    bullet = next(line for line in text.splitlines() if line.startswith(f"  - *At 200,000 steps ({listed} so far).*"))
+    bullet = next(line for line in text.splitlines() if line.startswith(f"  - *At 200,000 steps ({listed_names(labels)} so far).*"))
     heuristic = reference_returns("PP-N3-v0")["heuristic"]
     at200 = {lab: report.final_per_seed(short_runs, "PP-N3-v0", lab) for lab in labels}
     others = {lab: quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean() for lab in SIX if lab not in labels}
@@ -1783,7 +1782,7 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
         at100 = quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean()
         assert f"{lab} {report.quote(x)} (" + ", ".join(f"{v:.1f}" for v in x) + f"), up from {at100:.1f}" in bullet
     assert f"all {n} still rising and below the heuristic's {heuristic:.1f}" in bullet
-    assert f"two of IS's seeds end above it" in bullet and (at200["IS"] > heuristic).sum() == 2
+    assert "two of IS's seeds end above it" in bullet and (at200["IS"] > heuristic).sum() == 2
     if len(others) == 1:
         (other, v), = others.items()
         assert f"all {n} above {other}'s 100,000-step value, {v:.1f}: the comparisons with {other} at 100,000 steps" in bullet
@@ -1806,6 +1805,7 @@ def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_10
     assert f"above zero as at 100,000 steps ({at100})" in bullet
     assert "IS outperforms MADDPG and is not told apart from the communication baselines stored there, and claim 7 stays *inconclusive*" in bullet
     assert f"All {n} were trained from the start on 2026-12-24" in bullet
+
 
 def test_the_table1_page_quotes_maddpgs_gap_at_200k(short_runs):
     """MADDPG is stored at 200,000 steps on both Table 1 tasks (IS partially observable is not): the gap, read from
@@ -1885,7 +1885,5 @@ def test_the_200k_runs_repeat_the_stored_runs_over_their_first_steps(env, label)
             old[old["seed"] == seed][cols].reset_index(drop=True)))
         assert same == seeds, f"{label} on {env}: the seeds repeating the stored {steps:,}-step run are {same}"
     if env == "PP-N3-v0":  # book/rerun.md names them (PP N=2's are named in its own sentences)
-        names = AT_200K[env]
-        listed = ", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else names[0]
-        assert (f"PP $N=3$'s {listed}, trained from the start to 200,000 steps on 2026-12-24 on an AVX2 machine, repeat"
+        assert (f"PP $N=3$'s {listed_names(AT_200K[env])}, trained from the start to 200,000 steps on 2026-12-24 on an AVX2 machine, repeat"
                 in (BOOK / "rerun.md").read_text())
