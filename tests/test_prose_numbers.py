@@ -1822,6 +1822,11 @@ def test_the_table1_page_quotes_maddpgs_gap_at_200k(short_runs):
     table1 = " ".join((BOOK / "experiments" / "table1.md").read_text().split())
     assert (f"end at {m['partially observable']} partially and {m['fully observable']} fully observable, partially minus fully "
             f"{m['partially minus fully']} (normalised {m['normalised, partially minus fully']}), both still rising") in table1
+    # the continuation's job time (the sweep log's) against the training wall time its second half logged
+    from is_core.runs import load_metrics
+    wall = load_metrics(BOOK / "results" / "PP-N3-PO-v0__maddpg__200000steps__seeds0-1-2-3-4__short").groupby("step")["wall_time_s"].max()
+    job = 2_243
+    assert 0.95 * job < wall[200_000] - wall[100_000] <= job and f"`--profile short-200k`, {job:,} s beside other training" in table1
 
 
 def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(table1_runs):

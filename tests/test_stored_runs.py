@@ -163,8 +163,8 @@ def test_table1s_budget_is_the_one_the_book_profile_reads_table1_and_fig5_at():
 
 
 def test_table1_reads_the_longest_is_run_of_each_setting():
-    """Table 1 evaluates one IS run per setting: the one that reached the most steps, whose weights
-    the store keeps, whatever the order of the folders."""
+    """The longest run of a label per setting, whatever the order of the folders (the step Table 1's
+    :func:`at_equal_steps` takes among the runs that end at or before the budget every case reaches)."""
     import pandas as pd
 
     from is_core.experiments import longest_run
@@ -195,13 +195,13 @@ def test_the_runs_table1_and_fig5_evaluate_under_the_book_profile_hold_their_wei
     (which keeps only the longest run's). A notebook that read the 50,000-step run beside a stored
     100,000-step one would find no weights."""
     from is_core.book import PROFILES
-    from is_core.experiments import longest_run
+    from is_core.experiments import at_equal_steps
     from is_core.sweep import runs_to_evaluate
 
     p = PROFILES["book"][notebook]
     df = runs_to_evaluate(p["experiments"], p["profile"], RESULTS, p["longer_profile"], envs=[p["env"]] if "env" in p else (),
                           train_missing=p["train_missing"])  # the notebooks' own call
-    runs = longest_run(df, "IS")
+    runs = at_equal_steps(df, "IS")  # the table1 notebook's selector (Fig. 5 reads its one run)
     assert len(runs) == (1 if "env" in p else 2)
     for env, run in runs.items():
         assert (RESULTS / run / "weights.pt").exists(), f"{notebook} evaluates {run}, stored without weights"
