@@ -195,6 +195,37 @@ def test_pending_run_problems_names_each_fault(shards, tmp_path):
     assert pending_run_problems(unfinished, tmp_path / "none") == [f"{a.name}: not finished (500 of 1,000 steps)"]
 
 
+PENDING_WEIGHTS = PENDING / "weights"
+
+
+@pytest.mark.parametrize("weights", sorted(PENDING_WEIGHTS.glob("*/weights.pt")) if PENDING_WEIGHTS.exists() else [],
+                         ids=lambda w: w.parent.name)
+def test_every_pending_weights_file_is_the_weights_of_a_run_stored_without_them(weights, tmp_path):
+    """runs/pending/weights/<run>/weights.pt: the weights of a run that book/results stores without them (no page
+    reads them yet, ``is_core.experiments.book_reads_weights``), kept in git so that the pages that will read them
+    need no retraining on a fresh machine (runs/pending/README.md). Each is a run's: only what evaluation needs, and
+    loaded into that run's learner it evaluates to the returns the run logged at its last step."""
+    from is_core.train import EVALUATION_PREFIX
+
+    stored = RESULTS / weights.parent.name
+    assert (stored / "config.json").exists(), f"{stored.name}: no stored run of that name in book/results"
+    assert not (stored / "weights.pt").exists(), f"{stored.name}: book/results holds its weights already; git rm -r {weights.parent}"
+    keys = torch.load(weights, map_location="cpu", weights_only=True).keys()
+    assert keys and all(k.startswith(EVALUATION_PREFIX) for k in keys)
+    run = tmp_path / stored.name
+    run.mkdir()
+    for name in ("config.json", "metrics.csv"):
+        shutil.copy(stored / name, run / name)
+    shutil.copy(weights, run / "weights.pt")
+    learner, cfg = load_learner(run)
+    m = load_metrics(run)
+    want = m[m["step"] == m["step"].max()].sort_values("seed")["eval_return"].tolist()
+    got = evaluate(learner, cfg.env, cfg.seeds, cfg.eval_episodes, cfg.eval_seed)["return"].tolist()
+    # the rule of tests/test_stored_runs.py: exact on the training machine, within one capture on another CPU
+    exact = sum(abs(g - w) <= 1e-4 for g, w in zip(got, want))
+    assert 2 * exact >= len(want) and max(abs(g - w) for g, w in zip(got, want)) <= 1.0, (stored.name, got, want)
+
+
 def test_the_pending_runs_folder_is_tracked_and_its_checkpoints_are_not():
     assert not _git_ignored("runs/pending/README.md") and _git_ignored("runs/pending/x/checkpoint.pt")
 
