@@ -48,8 +48,8 @@ PP_N2_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: the schemes' labels in the book -> their run folders' scheme part
 FOLDER_SCHEME = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-OA": "comm_oa", "ATOC": "atoc",
                  "IS": "is-H5", "MADDPG-p": "maddpg_p-H5"}
-#: and on PP N=3 (its other schemes are quoted at 100,000 steps, the budget all six reached there)
-PP_N3_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS")
+#: and on PP N=3 (all six too: quoted at 200,000 steps, their first 100,000 and 50,000 steps repeating the stored runs)
+PP_N3_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: per setting, the schemes stored at 200,000 steps where the others stopped at 100,000
 AT_200K = {"PP-N2-v0": PP_N2_200K, "PP-N3-v0": PP_N3_200K}
 
@@ -316,6 +316,7 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
 
     refs = {e: reference_returns(e) for e in short_runs["env"].unique()}
     iqm, imp, used = aggregate_view(short_runs, SIX, refs)  # the notebook's last=3 and reps=2000 are the defaults
+    over_maddpg = imp[imp["baseline"] == "MADDPG"].iloc[0]
     text = (BOOK / "reproduction.md").read_text()
     bullet = next(line for line in text.splitlines() if line.startswith("- **Across settings (aggregate).**"))
     wanted = [f"{r.label} {r.iqm:.3f} [{r.low:.3f}, {r.high:.3f}]" for r in iqm.itertuples()]
@@ -347,27 +348,43 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
         return r0, probability_of_improvement(s0["IS"][:, [e0.index("PP-N4-v0")]], s0["MADDPG"][:, [e0.index("PP-N4-v0")]])
 
     (m0, pm), (b0, pb) = without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K), without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K, PP_N4_IS_300K, PP_N4_IS_200K)
-    assert f"{m0.low:.2f}" == "0.50" and b0.low < 0.5
-    assert (f"the probability over MADDPG is {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], its lower end at 0.5, and with both "
+    assert m0.low > 0.5 > b0.low and over_maddpg.low < 0.5  # the replicate moves the interval's lower end across 0.5
+    assert (f"the probability over MADDPG is {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], its interval just above 0.5, and with both "
             f"stored replicates {b0.probability:.2f} [{b0.low:.2f}, {b0.high:.2f}], the IQMs the same each time") in bullet
-    # PP N=2 scored at 100,000 steps (as before its six 200,000-step runs), against the view at 200,000
+    # the settings scored at 200,000 steps once all six were stored there, one after the other: PP N=2 (the view with it,
+    # and PP N=3, cut at 100,000 steps against the view with PP N=3 only cut there), then PP N=3 (against the full view)
     d2 = report.one_run_per_seed(short_runs)
-    iqm1, imp1, _ = aggregate_view(d2[(d2["env"] != "PP-N2-v0") | (d2["step"] <= 100_000)], SIX, refs)
-    r1, r = (i[i["baseline"] == "MADDPG"].iloc[0] for i in (imp1, imp))
-    rise = iqm.set_index("label")["iqm"] - iqm1.set_index("label")["iqm"]
+
+    def cut_at_100k(*envs):
+        return aggregate_view(d2[~d2["env"].isin(envs) | (d2["step"] <= 100_000)], SIX, refs)[:2]
+
+    (iqm1, imp1), (iqm2, imp2) = cut_at_100k("PP-N2-v0", "PP-N3-v0"), cut_at_100k("PP-N3-v0")
+    r1, r2 = (i[i["baseline"] == "MADDPG"].iloc[0] for i in (imp1, imp2))
+    rise = iqm2.set_index("label")["iqm"] - iqm1.set_index("label")["iqm"]
     assert (rise > 0).all() and list(rise.sort_values(ascending=False).index[:3]) == ["DIAL", "Comm-OA", "MADDPG"]
     assert rise.idxmin() == "IS" and rise[["DIAL", "Comm-OA", "MADDPG"]].round(2).eq(0.04).all()
-    i1, i2 = iqm1.set_index("label")["iqm"], iqm.set_index("label")["iqm"]
+    i1, i2 = iqm1.set_index("label")["iqm"], iqm2.set_index("label")["iqm"]
     k2 = envs.index("PP-N2-v0")
     assert (f"where they are level (a run of IS beats one of MADDPG in {probability_of_improvement(scores['IS'][:, [k2]], scores['MADDPG'][:, [k2]]):.0%} "
-            f"of the pairs), took the probability over MADDPG from {r1.probability:.2f} [{r1.low:.2f}, {r1.high:.2f}] to {r.probability:.2f} "
-            f"[{r.low:.2f}, {r.high:.2f}] and raised every IQM, DIAL's, Comm-OA's and MADDPG's by about 0.04 (from "
+            f"of the pairs), took the probability over MADDPG from {r1.probability:.2f} [{r1.low:.2f}, {r1.high:.2f}] to {r2.probability:.2f} "
+            f"[{r2.low:.2f}, {r2.high:.2f}] and raised every IQM, DIAL's, Comm-OA's and MADDPG's by about 0.04 (from "
             + ", ".join(f"{i1[k]:.3f} to {i2[k]:.3f}" for k in ("DIAL", "Comm-OA", "MADDPG"))
             + f") and IS's least (from {i1['IS']:.3f} to {i2['IS']:.3f})") in bullet
-    assert list(iqm1["label"]) == list(iqm["label"]) == list(SIX)
+    assert list(iqm1["label"]) == list(iqm2["label"]) == list(iqm["label"]) == list(SIX)
+    k3, r3 = envs.index("PP-N3-v0"), imp.set_index("baseline")
+    rise3 = iqm.set_index("label")["iqm"] - i2
+    assert [f"{over_maddpg[k]:.2f}" for k in ("probability", "low", "high")] == [f"{r2[k]:.2f}" for k in ("probability", "low", "high")]  # "left ... at"
+    assert (f"PP $N=3$ scored at 200,000 steps, once ATOC was stored there too, where IS is ahead of MADDPG (a run of IS beats one of MADDPG in "
+            f"{probability_of_improvement(scores['IS'][:, [k3]], scores['MADDPG'][:, [k3]]):.0%} of the pairs), left the probability over MADDPG at "
+            f"{over_maddpg.probability:.2f} [{over_maddpg.low:.2f}, {over_maddpg.high:.2f}], raised every IQM by {rise3.min():.2f} to {rise3.max():.2f}, ATOC's most (from "
+            f"{i2['ATOC']:.3f} to {iqm.set_index('label')['iqm']['ATOC']:.3f}) and DIAL's least (from {i2['DIAL']:.3f} to "
+            f"{iqm.set_index('label')['iqm']['DIAL']:.3f}), and took IS's probability of beating ATOC from "
+            f"{imp2.set_index('baseline').loc['ATOC', 'probability']:.2f} to {r3.loc['ATOC', 'probability']:.2f}.") in bullet
+    assert rise3.idxmax() == "ATOC" and rise3.idxmin() == "DIAL"
     assert f"{pm:.0%} with MADDPG's stored replicate)" in bullet
     assert f"none of whose seeds had taken off, {pb:.0%}; so" in bullet
-    assert "none of the five intervals excludes 0.5)" in bullet
+    assert (imp["low"] < 0.5).all() and (imp["high"] > 0.5).all() and "none of the five intervals excludes 0.5, ATOC's reaching 0.53)" in bullet
+    assert f"{imp.set_index('baseline').loc['ATOC', 'high']:.2f}" == "0.53"
     assert f"it was {probability_of_improvement(at50['IS'], at50['MADDPG']):.0%}, and with the stored replicate" in bullet
 
 
@@ -995,8 +1012,8 @@ def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_s
 
 
 def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_runs):
-    """The aggregate bullet's reading: IS minus MADDPG excludes zero on PP N=3 at 50,000 and at 100,000
-    steps, and on PP N=2 at 50,000 steps only."""
+    """The aggregate bullet's reading: IS minus MADDPG excludes zero on PP N=3 at 50,000, 100,000 and 200,000
+    steps, and on PP N=2 at 50,000 steps only (not at 100,000 or 200,000)."""
     from scipy import stats
 
     def low(env, steps):
@@ -1006,10 +1023,10 @@ def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_run
         r = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
         return r.low
 
-    assert low("PP-N3-v0", 50_000) > 0 and low("PP-N3-v0", 100_000) > 0
-    assert low("PP-N2-v0", 50_000) > 0 and low("PP-N2-v0", 100_000) < 0
+    assert low("PP-N3-v0", 50_000) > 0 and low("PP-N3-v0", 100_000) > 0 and low("PP-N3-v0", 200_000) > 0
+    assert low("PP-N2-v0", 50_000) > 0 and low("PP-N2-v0", 100_000) < 0 and low("PP-N2-v0", 200_000) < 0
     text = (BOOK / "reproduction.md").read_text()
-    assert ("on PP $N=3$, where IS minus MADDPG excludes zero at 50,000 and at 100,000 steps "
+    assert ("on PP $N=3$, where IS minus MADDPG excludes zero at 50,000, 100,000 and 200,000 steps "
             "(on PP $N=2$ it did at 50,000 steps only)") in text
     # and across settings the probability's interval contains 0.5, which the bullet says
     from is_core.aggregate import aggregate_view
@@ -1746,65 +1763,60 @@ def test_the_pp_n2_200k_bullet_ranks_the_six_as_the_stored_runs_do(short_runs):
     assert "at twice the budget every interval contains zero, ATOC has the highest mean, above the heuristic's, and IS the second," in text
 
 
-def test_the_fig3_pages_third_figure_names_the_pp_n3_schemes_stored_at_200k():
-    """fig3.md's sentence on the third figure (each scheme at its longest run) names PP N=3's schemes stored at
-    200,000 steps, how many are left at 100,000, and the differences judged at 200,000 (diffs_200k)."""
-    labels = AT_200K["PP-N3-v0"]
-    words = {1: "one", 2: "two", 3: "three", 4: "four", 5: "five"}
+def test_the_fig3_pages_third_figure_draws_pp_n2_and_n3_at_200k(short_runs):
+    """fig3.md's sentence on the third figure (each scheme at its longest run): all six schemes of PP N=2 and PP N=3 at
+    200,000 steps, where every difference the rule makes on the two (each scheme minus MADDPG, IS minus each) is
+    judged, as read from the stored runs."""
+    assert AT_200K["PP-N2-v0"] == AT_200K["PP-N3-v0"] == SIX
     text = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
-    left = [lab for lab in SIX if lab not in labels]
-    beside = f"{left[0]}'s 100,000-step run" if len(left) == 1 else f"the other {words[len(left)]}'s 100,000-step runs"
-    assert f"on PP $N=3$ {listed_names(labels)} at 200,000 steps beside {beside}" in text
-    pairs = [q[2:] for q in diffs_200k("PP-N3-v0")]
-    over_maddpg, is_over = [a for a, b in pairs if b == "MADDPG"], [b for a, b in pairs if a == "IS" and b != "MADDPG"]
-    assert len(over_maddpg) + len(is_over) == len(pairs) and over_maddpg and is_over
-    assert f"on PP $N=3$ 200,000 for {listed_names(over_maddpg)} minus MADDPG and IS minus {listed_names(is_over)}, 100,000 for the rest;" in text
+    assert "on PP $N=2$ all six schemes at 200,000 steps, on PP $N=3$ all six schemes at 200,000 steps," in text
+    pairs = [(a, "MADDPG") for a in SIX if a != "MADDPG"] + [("IS", b) for b in SIX if b not in ("IS", "MADDPG")]
+    assert {report.final_pair(short_runs, env, *pair)[2] for env in AT_200K for pair in pairs} == {200_000}
+    assert "(on PP $N=2$ and PP $N=3$ 200,000;" in text
 
 
-def test_the_pp_n3_200k_bullet_puts_the_schemes_stored_there_above_the_others_100k_values(short_runs):
-    """book/reproduction.md's PP N=3 200,000-step bullet: each scheme stored there with its seeds' final performances,
-    below the heuristic; each above every other scheme's final performance at 100,000 steps (points, not intervals),
-    so the 100,000-step comparisons say nothing of where the others will be at 200,000; DIAL and Comm-OA minus MADDPG
-    there contain zero (claim 2 inconclusive, and claim 1 too, its interval wider than the margin); IS minus MADDPG
-    is above zero and IS minus DIAL and Comm-OA contain zero (claim 7 inconclusive)."""
+def test_the_pp_n3_200k_bullet_quotes_all_six_and_their_verdicts(short_runs):
+    """book/reproduction.md's PP N=3 200,000-step bullet: all six with their seeds' final performances, below the
+    heuristic (one seed of DIAL and two each of Comm-OA, ATOC and IS above it), ATOC the highest mean and IS the second; DIAL, TarMAC and
+    Comm-OA minus MADDPG contain zero (claims 2 and 3 inconclusive, and claim 1 too, its interval wider than the
+    margin); ATOC and IS minus MADDPG are above zero, as at 100,000 steps (claim 4 shown there); IS minus each
+    communication baseline contains zero (claim 7 inconclusive)."""
     from is_core.train import reference_returns
 
     labels = AT_200K["PP-N3-v0"]
-    assert labels == ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "IS"), "another PP N=3 scheme at 200,000 steps: the bullet needs rewriting"
-    n = "five"
+    assert labels == SIX, "the bullet quotes all six at 200,000 steps"
     text = (BOOK / "reproduction.md").read_text()
-    bullet = next(line for line in text.splitlines() if line.startswith(f"  - *At 200,000 steps ({listed_names(labels)} so far).*"))
+    bullet = next(line for line in text.splitlines() if line.startswith("  - *At 200,000 steps (all six).*"))
     heuristic = reference_returns("PP-N3-v0")["heuristic"]
     at200 = {lab: report.final_per_seed(short_runs, "PP-N3-v0", lab) for lab in labels}
-    others = {lab: quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean() for lab in SIX if lab not in labels}
     for lab, x in at200.items():
-        assert others and all(x.mean() > v for v in others.values()) and x.mean() < heuristic, (lab, x.mean(), others)
+        assert x.mean() < heuristic, (lab, x.mean())
         at100 = quoted_values(short_runs, ("final@", "PP-N3-v0", lab, 100_000))[0].mean()
         assert f"{lab} {report.quote(x)} (" + ", ".join(f"{v:.1f}" for v in x) + f"), up from {at100:.1f}" in bullet
-    assert f"all {n} still rising and below the heuristic's {heuristic:.1f}" in bullet
-    assert "two of IS's seeds end above it" in bullet and (at200["IS"] > heuristic).sum() == 2
-    if len(others) == 1:
-        (other, v), = others.items()
-        assert f"all {n} above {other}'s 100,000-step value, {v:.1f}: the comparisons with {other} at 100,000 steps" in bullet
-    else:
-        assert f"all {n} above every other scheme's 100,000-step value" in bullet
+    assert f"all six still rising and below the heuristic's {heuristic:.1f}" in bullet
+    above = {lab: int((x > heuristic).sum()) for lab, x in at200.items()}
+    assert above == {"MADDPG": 0, "DIAL": 1, "TarMAC": 0, "Comm-OA": 2, "ATOC": 2, "IS": 2}
+    assert "one of DIAL's seeds and two each of Comm-OA's, ATOC's and IS's end above it" in bullet
+    order = sorted(at200, key=lambda lab: at200[lab].mean(), reverse=True)
+    assert order[:2] == ["ATOC", "IS"] and "ATOC has the highest mean, IS the second." in bullet
     margin = report.margin_of("PP-N3-v0", {"PP-N3-v0": reference_returns("PP-N3-v0")})
     ci = {q[2:]: report.difference_ci(*quoted_values(short_runs, q)) for q in diffs_200k("PP-N3-v0")}
-    assert all(report.final_pair(short_runs, "PP-N3-v0", *pair)[2] == 200_000 for pair in ci)
-    for pair in (("DIAL", "MADDPG"), ("Comm-OA", "MADDPG")):
+    assert {report.final_pair(short_runs, "PP-N3-v0", *pair)[2] for pair in ci} == {200_000}
+    for pair in (("DIAL", "MADDPG"), ("TarMAC", "MADDPG"), ("Comm-OA", "MADDPG")):
         _, lo, hi = ci[pair]
         assert lo < 0 < hi and hi - lo > 2 * margin, pair
     assert "DIAL's lead over MADDPG (claim 2) is *inconclusive* at 200,000 steps as at 100,000" in bullet
-    if "TarMAC" in labels:
-        _, lo, hi = ci["TarMAC", "MADDPG"]
-        tarmac = report.quote_difference(*quoted_values(short_runs, ("diff", "PP-N3-v0", "TarMAC", "MADDPG")))
-        assert lo < 0 < hi and f"and so is TarMAC's (claim 3), {tarmac}." in bullet
+    tarmac = report.quote_difference(*quoted_values(short_runs, ("diff", "PP-N3-v0", "TarMAC", "MADDPG")))
+    assert f"and so is TarMAC's (claim 3), {tarmac}." in bullet
     assert f"wider than the margin of $\\pm {margin:.1f}$, so claim 1 on PP $N=3$ stays *inconclusive* at 200,000 steps" in bullet
-    assert ci["IS", "MADDPG"][1] > 0 and all(ci["IS", b][1] < 0 < ci["IS", b][2] for b in labels if b not in ("IS", "MADDPG"))
-    at100 = report.quote_difference(*quoted_values(short_runs, ("diff@", "PP-N3-v0", "IS", "MADDPG", 100_000)))
-    assert f"above zero as at 100,000 steps ({at100})" in bullet
-    assert "IS outperforms MADDPG and is not told apart from the communication baselines stored there, and claim 7 stays *inconclusive*" in bullet
-    assert f"All {n} were trained from the start on 2026-12-24" in bullet
+    for lab in ("ATOC", "IS"):
+        assert ci[lab, "MADDPG"][1] > 0, lab
+        at100 = report.quote_difference(*quoted_values(short_runs, ("diff@", "PP-N3-v0", lab, "MADDPG", 100_000)))
+        assert f"above zero as at 100,000 steps ({at100})" in bullet
+    assert "ATOC's lead over MADDPG (claim 4) holds at twice the budget, and PP $N=3$ stays the one setting that shows it" in bullet
+    assert all(ci["IS", b][1] < 0 < ci["IS", b][2] for b in labels if b not in ("IS", "MADDPG"))
+    assert "IS outperforms MADDPG and is not told apart from the communication baselines, and claim 7 stays *inconclusive*." in bullet
+    assert "All six were trained from the start on 2026-12-24" in bullet
 
 
 def test_the_table1_page_quotes_maddpgs_gap_at_200k(short_runs):
@@ -1867,7 +1879,7 @@ REPEATS_100K = {("PP-N2-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N2-v0", "DIAL"): (
                 ("PP-N2-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N2-v0", "ATOC"): (0, 1, 2, 3, 4), ("PP-N2-v0", "IS"): (0, 1, 2, 3, 4),
                 ("PP-N3-v0", "MADDPG"): (0, 1, 2, 3, 4), ("PP-N3-v0", "DIAL"): (0, 1, 2, 3, 4),
                 ("PP-N3-v0", "Comm-OA"): (0, 1, 2, 3, 4), ("PP-N3-v0", "IS"): (0, 1, 2, 3, 4),
-                ("PP-N3-v0", "TarMAC"): (0, 1, 2, 3, 4)}
+                ("PP-N3-v0", "TarMAC"): (0, 1, 2, 3, 4), ("PP-N3-v0", "ATOC"): (0, 1, 2, 3, 4)}
 
 
 @pytest.mark.parametrize("env, label", [(e, lab) for e in AT_200K for lab in AT_200K[e]])
