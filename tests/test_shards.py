@@ -217,13 +217,10 @@ def test_every_pending_weights_file_is_the_weights_of_a_run_stored_without_them(
     for name in ("config.json", "metrics.csv"):
         shutil.copy(stored / name, run / name)
     shutil.copy(weights, run / "weights.pt")
-    learner, cfg = load_learner(run)
-    m = load_metrics(run)
-    want = m[m["step"] == m["step"].max()].sort_values("seed")["eval_return"].tolist()
-    got = evaluate(learner, cfg.env, cfg.seeds, cfg.eval_episodes, cfg.eval_seed)["return"].tolist()
-    # the rule of tests/test_stored_runs.py: exact on the training machine, within one capture on another CPU
-    exact = sum(abs(g - w) <= 1e-4 for g, w in zip(got, want))
-    assert 2 * exact >= len(want) and max(abs(g - w) for g, w in zip(got, want)) <= 1.0, (stored.name, got, want)
+    from stored_checks import evaluation_matches_log
+
+    matches, got, want = evaluation_matches_log(run)  # the rule of the stored runs' own test (tests/test_stored_runs.py)
+    assert matches, (stored.name, got, want)
 
 
 def test_the_pending_runs_folder_is_tracked_and_its_checkpoints_are_not():

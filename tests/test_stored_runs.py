@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from is_core.runs import find_runs, load_config, load_metrics
-from is_core.train import EVALUATION_PREFIX, evaluate, load_learner
+from is_core.runs import find_runs, load_config
+from is_core.train import EVALUATION_PREFIX
 
 RESULTS = Path(__file__).resolve().parents[1] / "book" / "results"
 #: the budget of book/results in git (git-ignored checkpoints and lock files are not stored)
@@ -43,16 +43,10 @@ def _one_run_per_scheme():
 
 @pytest.mark.parametrize("scheme,run", _one_run_per_scheme(), ids=lambda x: x if isinstance(x, str) else x.name)
 def test_a_stored_run_evaluates_to_the_return_it_logged(scheme, run):
-    learner, cfg = load_learner(run)
-    m = load_metrics(run)
-    last = m[m["step"] == m["step"].max()].sort_values("seed")
-    got = evaluate(learner, cfg.env, cfg.seeds, cfg.eval_episodes, cfg.eval_seed)["return"].tolist()
-    want = last["eval_return"].tolist()
-    # on the machine that trained the run the returns are equal; on another CPU the float32 rounding of
-    # its kernels can change an action slightly and, through the episode, a capture (measured: one seed
-    # of one stored run 10.1 -> 10.5): at least half the seeds must be exact and none off by more than 1
-    exact = sum(abs(g - w) <= 1e-4 for g, w in zip(got, want))
-    assert 2 * exact >= len(want) and max(abs(g - w) for g, w in zip(got, want)) <= 1.0, (run.name, got, want)
+    from stored_checks import evaluation_matches_log
+
+    matches, got, want = evaluation_matches_log(run)
+    assert matches, (run.name, got, want)
 
 
 def test_stored_runs_keep_their_weights_exactly_where_a_page_of_the_book_reads_them():
