@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 
 from is_core import report
-from is_core.experiments import load_results
+from is_core.experiments import TABLE1_STEPS, load_results
 
 BOOK = Path(__file__).resolve().parents[1] / "book"
 SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
@@ -40,6 +40,9 @@ PP_N4_MADDPG_50K = "PP-N4-v0__maddpg__50000steps__seeds0-1-2-3-4__short"
 PP_N4_MADDPG_100K = "PP-N4-v0__maddpg__100000steps__seeds0-1-2-3-4__short"
 PP_N4_MADDPG_200K = "PP-N4-v0__maddpg__200000steps__seeds0-1-2-3-4__short"
 PP_N4_MADDPG_300K = "PP-N4-v0__maddpg__300000steps__seeds0-1-2-3-4__short"
+#: the IS runs Table 1, Fig. 5 and the imagination analysis read on Table 1's two tasks: the longest budget both are
+#: stored at (is_core.experiments.TABLE1_STEPS)
+TABLE1_IS = {env: f"{env}__is-H5__{TABLE1_STEPS}steps__seeds0-1-2-3-4__short" for env in ("PP-N3-v0", "PP-N3-PO-v0")}
 #: the schemes stored at 100,000 steps on PP N=2 (quoted at 100,000 and at 50,000 steps)
 PP_N2_100K = SIX
 #: and those stored at 200,000 steps too (quoted at 200,000 steps as well; their first 100,000 steps repeat the
@@ -982,8 +985,7 @@ def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_s
     from is_core import analysis
 
     runs = {"PP N=2": PP_N2_RUNS_200K["IS"],
-            "PP N=3": "PP-N3-v0__is-H5__100000steps__seeds0-1-2-3-4__short",
-            "PO": "PP-N3-PO-v0__is-H5__100000steps__seeds0-1-2-3-4__short"}
+            "PP N=3": TABLE1_IS["PP-N3-v0"], "PO": TABLE1_IS["PP-N3-PO-v0"]}
     assert set(runs.values()) <= set(analysis.stored_runs(BOOK / "results", ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"], ("is",)))
     acc, att = analysis.imagination_study(BOOK / "results", list(runs.values()), 10)
     s = analysis.accuracy_summary(acc)
@@ -1708,8 +1710,8 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
     episodes per seed as the Table 1 notebook plays them."""
     from is_core import analysis
 
-    runs = ["PP-N3-v0__is-H5__100000steps__seeds0-1-2-3-4__short", "PP-N3-PO-v0__is-H5__100000steps__seeds0-1-2-3-4__short"]
     envs = ["PP-N3-v0", "PP-N3-PO-v0"]
+    runs = [TABLE1_IS[e] for e in envs]
 
     def q(m, lo, hi):
         return f"{m:.1f} [{lo:.1f}, {hi:.1f}]"
