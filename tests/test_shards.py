@@ -16,6 +16,7 @@ from is_core.experiments import run_costs, run_name, load_results
 from is_core.runs import load_all_metrics, load_metrics
 from is_core.shards import merge_seed_shards, shard_seeds
 from is_core.train import evaluate, load_learner, train
+from stored_checks import evaluation_matches_log  # tests/, on the path (conftest.py)
 
 BASE = dict(env="PP-N2-v0", total_steps=1000, warmup_steps=400, eval_every=500, checkpoint_every=500, batch_size=32,
             buffer_size=3000, eval_episodes=2)
@@ -217,8 +218,6 @@ def test_every_pending_weights_file_is_the_weights_of_a_run_stored_without_them(
     for name in ("config.json", "metrics.csv"):
         shutil.copy(stored / name, run / name)
     shutil.copy(weights, run / "weights.pt")
-    from stored_checks import evaluation_matches_log
-
     matches, got, want = evaluation_matches_log(run)  # the rule of the stored runs' own test (tests/test_stored_runs.py)
     assert matches, (stored.name, got, want)
 

@@ -9,6 +9,7 @@ import torch
 
 from is_core.runs import find_runs, load_config
 from is_core.train import EVALUATION_PREFIX
+from stored_checks import evaluation_matches_log  # tests/, on the path (conftest.py)
 
 RESULTS = Path(__file__).resolve().parents[1] / "book" / "results"
 #: the budget of book/results in git (git-ignored checkpoints and lock files are not stored)
@@ -43,8 +44,6 @@ def _one_run_per_scheme():
 
 @pytest.mark.parametrize("scheme,run", _one_run_per_scheme(), ids=lambda x: x if isinstance(x, str) else x.name)
 def test_a_stored_run_evaluates_to_the_return_it_logged(scheme, run):
-    from stored_checks import evaluation_matches_log
-
     matches, got, want = evaluation_matches_log(run)
     assert matches, (run.name, got, want)
 
