@@ -1906,3 +1906,17 @@ def test_the_200k_runs_repeat_the_stored_runs_over_their_first_steps(env, label)
     if env == "PP-N3-v0":  # book/rerun.md names them (PP N=2's are named in its own sentences)
         assert (f"PP $N=3$'s {listed_names(AT_200K[env])}, trained from the start to 200,000 steps on 2026-12-24 on an AVX2 machine, repeat"
                 in (BOOK / "rerun.md").read_text())
+
+
+def test_the_fig3_cost_row_of_pp_n3_atoc_at_200k_quotes_its_logged_times():
+    """fig3.md's cost row of PP N=3 ATOC at 200,000 steps (trained over three sessions, so its job times are in
+    parts): the training wall and CPU time the run logged, and their ratios to the dry run's 2.64 h."""
+    from is_core.runs import load_metrics
+
+    m = load_metrics(BOOK / "results" / runs_200k("PP-N3-v0")["ATOC"])
+    wall, cpu = m["wall_time_s"].max(), m["cpu_time_s"].max()
+    dry = 2.64 * 3600
+    row = next(line for line in (BOOK / "experiments" / "fig3.md").read_text().splitlines()
+               if line.startswith("| PP $N=3$, 200,000 steps | ATOC"))
+    assert (f"| {round(wall):,} s logged | 2.64 h | {wall / dry:.2f}x, the training wall time it logged against the dry run "
+            f"({round(cpu):,} s of CPU time: {cpu / dry:.2f}x)") in row
