@@ -69,12 +69,12 @@ PROFILES: ProfileTable = {
                  # and the panel with runs stored past 100,000 steps, each scheme at its longest budget
                  "longest_profile": "short-300k", "longest_experiments": ["fig3-pp-n2", "fig3-pp-n3", "fig3-pp-n4"],
                  "between_profiles": ["short-200k"]},
-        # Table 1 and Fig. 5 evaluate the weights of each seed's longest stored IS run up to short-100k (the ones store
+        # Table 1 and Fig. 5 evaluate the weights of each seed's longest stored IS run up to short-200k (the ones store
         # keeps: is_core.experiments.TABLE1_STEPS, the longest budget both of Table 1's tasks are stored at)
         "fig5": {"experiments": ["table1"], "env": "PP-N3-v0", "profile": "short", "results": "book/results",
-                 "train_missing": False, "longer_profile": "short-100k"},
+                 "train_missing": False, "longer_profile": "short-200k"},
         "table1": {"experiments": ["table1"], "profile": "short", "results": "book/results", "train_missing": False,
-                   "longer_profile": "short-100k"},
+                   "longer_profile": "short-200k"},
         "fig4": {"experiments": ["fig4-pp-n4", "fig4-tj-n3"], "horizons": [], "no_attention": True, "profile": "short",
                  "results": "book/results", "train_missing": False,
                  # both panels again at 100,000 steps, with the variants stored there (the caption names the rest)

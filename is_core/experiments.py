@@ -321,11 +321,11 @@ WEIGHTS_ON_EVERY_RUN = ("PP-N2-v0",)
 
 #: Table 1's two tasks (fully and partially observable PP N=3) and the one budget at which its pages
 #: evaluate IS on both: the longest budget both are stored at (the book profile's ``longer_profile`` of
-#: the table1 and fig5 notebooks, ``short-100k``; a test checks the two agree). An IS run on either
+#: the table1 and fig5 notebooks, ``short-200k``; a test checks the two agree). An IS run on either
 #: task past that budget is drawn from its metrics only (Fig. 3, the verdicts), so that Table 1, Fig. 5
 #: and the imagination analysis keep comparing the two tasks at equal steps; raise it once both are
 #: stored further.
-TABLE1_TASKS, TABLE1_STEPS = ("PP-N3-v0", "PP-N3-PO-v0"), 100_000
+TABLE1_TASKS, TABLE1_STEPS = ("PP-N3-v0", "PP-N3-PO-v0"), 200_000
 
 
 def book_reads_weights(cfg: TrainConfig) -> bool:

@@ -15,7 +15,8 @@ def evaluation_matches_log(run: Path) -> tuple[bool, list[float], list[float]]:
     seeds are exact and none is off by more than 1."""
     learner, cfg = load_learner(run)
     m = load_metrics(run)
-    logged = m[m["step"] == m["step"].max()].sort_values("seed")["eval_return"].tolist()
+    # in the config's seed order, which is the evaluation's (a shard's seeds need not be sorted)
+    logged = m[m["step"] == m["step"].max()].set_index("seed").loc[list(cfg.seeds), "eval_return"].tolist()
     got = evaluate(learner, cfg.env, cfg.seeds, cfg.eval_episodes, cfg.eval_seed)["return"].tolist()
     exact = sum(abs(g - w) <= 1e-4 for g, w in zip(got, logged))
     return 2 * exact >= len(logged) and max(abs(g - w) for g, w in zip(got, logged)) <= 1.0, got, logged

@@ -192,7 +192,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final@", "PP-N4-v0", "IS (no attention)", 50_000)]
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000)]
     ),
-    "experiments/fig5.md": at_100k([("final", "PP-N3-v0", "IS")]),
+    "experiments/fig5.md": [("final", "PP-N3-v0", "IS")],  # the 200,000-step run, Table 1's (TABLE1_STEPS)
     "experiments/fig6.md": at_100k(
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
@@ -214,8 +214,7 @@ def short_runs():
 def table1_runs():
     """The runs the table1 notebook reads under the book profile, its own calls: IS on both tasks and MADDPG beside
     it (``baseline_experiments``), each seed from its longest run up to the profile's ``longer_profile``
-    (is_core.experiments.TABLE1_STEPS, where both tasks are stored), not the longest stored (IS on the fully
-    observable task is stored at 200,000 steps too, without weights)."""
+    (is_core.experiments.TABLE1_STEPS, the longest budget both tasks are stored at)."""
     from is_core.book import PROFILES
     from is_core.sweep import runs_to_evaluate
 
@@ -308,6 +307,14 @@ def test_the_reproduction_page_quotes_table1s_weights_as_the_stored_is_runs_give
     for name, row in table.iterrows():
         quoted = ", ".join(f"{w:.3f}" for w in row)
         assert quoted in text, f"book/reproduction.md should quote {name}'s weights as {quoted}"
+    # the verdicts by the rule (the named steps each ahead of every other by 0.01): claim 20 reproduced, narrowly; claim 19 not
+    fo, po = (table.loc[n].to_numpy() for n in TABLE1_NAMES.values())
+    lead_po = min(po[0], po[1]) - po[2:].max()
+    assert 0.01 <= lead_po < 0.02 and abs(po[1] - po[2] - lead_po) < 1e-12 and (po[:-1] > po[1:]).all()
+    assert f"with $k+1$ ahead of $k+2$ by {lead_po:.3f}, past the rule's 0.01 (the paper's lead is 0.05): claim 20 is *reproduced*, narrowly" in text
+    assert min(fo[0], fo[4]) - fo[1:4].max() < 0.01 and fo.argmin() == 4
+    assert f"Fully observable, $k$ leads $k+1$ by {fo[0] - fo[1]:.3f} but $k+4$ is the least attended step" in text
+    assert "so claim 19 is *not reproduced*" in text
 
 
 def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give_it(short_runs):
@@ -1001,16 +1008,21 @@ def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_s
     assert (f"the observation's ratio is {obs[0]} on PP $N=2$, {obs[1]} on PP $N=3$ and {obs[2]} partially observable, "
             f"the action's {act[0]}, {act[1]} and {act[2]}") in text
     steps = analysis.steps_table(acc, att)
-    assert f"({steps['attention'].min():.3f} to {steps['attention'].max():.3f} on every step)" in text
+    assert f"({steps['attention'].min():.3f} to {steps['attention'].max():.3f} on every step, against" in text
+    # "falls with the step on all three"
+    assert all(steps[steps["run"] == r].sort_values("k")["attention"].is_monotonic_decreasing for r in runs.values())
     check = analysis.reading_check(steps).set_index("run")
     n2, n3, po = (check.loc[runs[k]] for k in runs)
-    assert (n2["most_attended_k"], n3["most_attended_k"], n2["reading_holds"], n3["reading_holds"]) == (0, 0, False, False)
-    assert f"the best predicted is $k={n2['best_predicted_k']}$ (PP $N=2$) and $k={n3['best_predicted_k']}$ (PP $N=3$)" in text
-    # at 100,000 steps the partially observable run's reading fails too: k=1 most attended and best predicted
-    assert not po["reading_holds"] and po["most_attended_k"] == 1 and po["best_predicted_k"] == 1
-    k1 = steps[(steps["run"] == runs["PO"]) & (steps["k"] == 1)]["attention"].iloc[0]
-    assert (f"the most attended step is $k=1$ ({k1:.3f} of weight, against {po['farthest_attention']:.3f} for the farthest, $k=4$), "
-            "which is also the best predicted") in text
+    assert [c["most_attended_k"] for c in (n2, n3, po)] == [0, 0, 0] and not check["reading_holds"].any()
+    # the farthest step the least attended and the worst predicted on each
+    for r in runs.values():
+        one = steps[steps["run"] == r].set_index("k")
+        assert one["attention"].idxmin() == 4 and one["observation_ratio"].idxmax() == 4, r
+    far = [f"{check.loc[runs[k], 'farthest_attention']:.3f}" for k in runs]
+    assert (f"the most attended step is $k=0$ on all three, the farthest, $k=4$, the least attended ({far[0]}, {far[1]} and "
+            f"{far[2]} of weight) and the worst predicted, and the best predicted is $k={n2['best_predicted_k']}$ (PP $N=2$) "
+            f"and $k={n3['best_predicted_k']}$ (PP $N=3$, both cases)") in text
+    assert n3["best_predicted_k"] == po["best_predicted_k"]
 
 
 def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_runs):
@@ -1705,8 +1717,8 @@ def test_the_performance_page_quotes_pp_n4s_300k_continuations_cpu_seconds():
 
 
 def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_messages_drops():
-    """Table 1's beyond-the-paper paragraph (and the reproduction page's Table 1 bullet): the two stored 100,000-step IS
-    runs played on both tasks (is_core.analysis.cross_evaluation) and with their messages zeroed or shuffled, 10 evaluation
+    """Table 1's beyond-the-paper paragraph (and the reproduction page's Table 1 bullet): the two stored IS runs at
+    TABLE1_STEPS (200,000 steps) played on both tasks (is_core.analysis.cross_evaluation) and with their messages zeroed or shuffled, 10 evaluation
     episodes per seed as the Table 1 notebook plays them."""
     from is_core import analysis
 
@@ -1719,17 +1731,24 @@ def test_the_table1_pages_quote_each_cases_policies_on_the_other_task_and_their_
     cross = analysis.cross_summary(analysis.cross_evaluation(BOOK / "results", runs, envs, 10)).set_index(["trained_on", "evaluated_on"])
     cross = cross.drop(columns="settings")
     c = {k: q(*cross.loc[k, ["mean", "low", "high"]]) for k in cross.index}
-    drops = analysis.ablation_summary(analysis.message_ablation(BOOK / "results", runs, 10)).set_index(["env", "variant"])
+    ablated = analysis.message_ablation(BOOK / "results", runs, 10)
+    drops = analysis.ablation_summary(ablated).set_index(["env", "variant"])
     d = {k: q(*drops.loc[k, ["drop", "low", "high"]]) for k in drops.index}
     table1 = (BOOK / "experiments" / "table1.md").read_text()
     assert (f"the fully observable ones fall from {c['PP-N3-v0', 'PP-N3-v0']} on their own task to {c['PP-N3-v0', 'PP-N3-PO-v0']}, "
             f"and the partially observable ones from {c['PP-N3-PO-v0', 'PP-N3-PO-v0']} to {c['PP-N3-PO-v0', 'PP-N3-v0']} when they see everything") in table1
     # neither case's policies keep their return on the other's task: each falls below half of it
     assert all(cross.loc[(a, b), "mean"] < 0.5 * cross.loc[(a, a), "mean"] for a, b in (envs, envs[::-1]))
-    assert (f"shuffling the messages between senders costs {d['PP-N3-v0', 'shuffled']} fully and {d['PP-N3-PO-v0', 'shuffled']} partially "
-            f"observable (both intervals above zero), zeroing them {d['PP-N3-v0', 'zeroed']} and {d['PP-N3-PO-v0', 'zeroed']} (neither)") in table1
-    assert drops.loc[[(e, "shuffled") for e in envs], "low"].gt(0).all() and drops.loc[[(e, "zeroed") for e in envs], "low"].lt(0).all()
-    assert all(drops.loc[("PP-N3-PO-v0", v), "drop"] > drops.loc[("PP-N3-v0", v), "drop"] for v in ("zeroed", "shuffled"))
+    assert (f"zeroing the messages costs {d['PP-N3-v0', 'zeroed']} fully and {d['PP-N3-PO-v0', 'zeroed']} partially observable, "
+            f"shuffling them between senders {d['PP-N3-v0', 'shuffled']} and {d['PP-N3-PO-v0', 'shuffled']}, both intervals above zero "
+            "fully observable and neither partially observable") in table1
+    variants = [("PP-N3-v0", v) for v in ("zeroed", "shuffled")], [("PP-N3-PO-v0", v) for v in ("zeroed", "shuffled")]
+    assert drops.loc[variants[0], "low"].gt(0).all() and drops.loc[variants[1], "low"].lt(0).all()
+    # "the two cases are not told apart": the partially minus the fully observable drop (Welch, over seeds) contains zero
+    for v in ("zeroed", "shuffled"):
+        po, fo = (ablated[(ablated["env"] == e) & (ablated["variant"] == v)]["drop"] for e in envs[::-1])
+        _, lo, hi = report.difference_ci(po, fo)
+        assert lo < 0 < hi, v
     # the sensing-range sweep: the partially observable policies peak at their own range, the fully observable ones rise with it
     sweep = analysis.sensing_range_sweep(BOOK / "results", runs, "PP-N3-v0", [0.001, 0.25, 0.5, 0.75, 1.0, 5.0], 10)
     r = {(t, x): q(m, lo, hi) for t, x, m, lo, hi in sweep[["trained_on", "sensor_range", "mean", "low", "high"]].itertuples(index=False)}
@@ -1821,56 +1840,62 @@ def test_the_pp_n3_200k_bullet_quotes_all_six_and_their_verdicts(short_runs):
     assert "All six were trained from the start on 2026-12-24" in bullet
 
 
-def test_the_table1_page_quotes_maddpgs_gap_at_200k(short_runs):
-    """MADDPG is stored at 200,000 steps on both Table 1 tasks (IS partially observable is not): the gap, read from
-    each seed's longest run, holds there, above zero, and table1.md quotes it with both tasks' final performances."""
-    from is_core.report import observability_table
-    from is_core.train import reference_returns
-
-    envs = ["PP-N3-v0", "PP-N3-PO-v0"]
-    t = observability_table(short_runs, ["MADDPG", "IS"], *envs, references={e: reference_returns(e) for e in envs}).set_index("scheme")
-    assert t.loc["MADDPG", "steps"] == 200_000 and t.loc["IS", "steps"] == 100_000 and t.loc["MADDPG", "low"] > 0
-    m = t.loc["MADDPG"]
-    trend = report.trend_table(short_runs[short_runs["label"] == "MADDPG"], envs=envs).set_index("setting")
-    assert (trend["steps"] == 200_000).all() and (trend["trend"] == "rising").all()
-    table1 = " ".join((BOOK / "experiments" / "table1.md").read_text().split())
-    assert (f"end at {m['partially observable']} partially and {m['fully observable']} fully observable, partially minus fully "
-            f"{m['partially minus fully']} (normalised {m['normalised, partially minus fully']}), both still rising") in table1
-    # the continuation's job time (the sweep log's) against the training wall time its second half logged
-    from is_core.runs import load_metrics
-    wall = load_metrics(BOOK / "results" / "PP-N3-PO-v0__maddpg__200000steps__seeds0-1-2-3-4__short").groupby("step")["wall_time_s"].max()
-    job = 2_243
-    assert 0.95 * job < wall[200_000] - wall[100_000] <= job and f"`--profile short-200k`, {job:,} s beside other training" in table1
-
-
-def test_the_table1_pages_quote_maddpgs_gap_between_the_two_cases_beside_iss(table1_runs):
+def test_the_table1_pages_quote_the_gap_between_the_two_cases_for_maddpg_and_is(table1_runs):
     """Beyond the paper: MADDPG (no messages) on both Table 1 tasks (the table1-maddpg experiment) ends higher partially
-    observable too; the gaps (report.observability_table, raw and normalised between each task's own references) and IS's
-    lead over MADDPG on each task, as the Table 1, reproduction and beyond-the-paper pages quote them."""
+    observable too, as IS does; the gaps (report.observability_table, raw and normalised between each task's own
+    references) and IS's lead over MADDPG on each task at TABLE1_STEPS (200,000 steps), and the same at 100,000 steps
+    (the evaluations up to there: every one of the four 200,000-step runs repeats its 100,000-step run there), as the
+    Table 1, reproduction and beyond-the-paper pages quote them."""
     from is_core.report import observability_table
     from is_core.train import reference_returns
 
     envs = ["PP-N3-v0", "PP-N3-PO-v0"]
-    t = observability_table(table1_runs, ["MADDPG", "IS"], *envs, references={e: reference_returns(e) for e in envs}).set_index("scheme")
-    assert (t["steps"] == 100_000).all() and (t["seeds"] == 5).all() and (t["low"] > 0).all()  # both gaps above zero
+    refs = {e: reference_returns(e) for e in envs}
+    t = observability_table(table1_runs, ["MADDPG", "IS"], *envs, references=refs).set_index("scheme")
+    assert TABLE1_STEPS == 200_000 and (t["steps"] == TABLE1_STEPS).all() and (t["seeds"] == 5).all() and (t["low"] > 0).all()  # both gaps above zero
     m, i = t.loc["MADDPG"], t.loc["IS"]
-    lead = {e: report.quote_difference(*report.final_pair(table1_runs, e, "IS", "MADDPG")[:2]) for e in envs}
-    assert all(report.final_pair(table1_runs, e, "IS", "MADDPG")[2] == 100_000 for e in envs)
+    lead = {e: report.final_pair(table1_runs, e, "IS", "MADDPG") for e in envs}
+    assert all(steps == 200_000 for *_, steps in lead.values())
     table1 = " ".join((BOOK / "experiments" / "table1.md").read_text().split())
-    assert (f"ends higher partially observable too: {m['partially observable']} against {m['fully observable']} fully observable at 100,000 steps, "
+    assert (f"ends higher partially observable too: {m['partially observable']} against {m['fully observable']} fully observable at 200,000 steps, "
             f"partially minus fully {m['partially minus fully']}, beside IS's {i['partially minus fully']} (with each task's return normalised "
             f"between its random actions and its own heuristic, {m['normalised, partially minus fully']} and {i['normalised, partially minus fully']};") in table1
-    assert f"IS is ahead of MADDPG on both tasks by about as much, {lead['PP-N3-PO-v0']} partially and {lead['PP-N3-v0']} fully observable" in table1
-    a, b = (report.final_pair(table1_runs, e, "IS", "MADDPG")[:2] for e in envs)
-    (da, la, ha), (db, lb, hb) = report.difference_ci(*a), report.difference_ci(*b)
-    assert la > 0 and lb > 0  # "ahead on both"
-    assert abs(db - da) < min(ha - la, hb - lb) / 2 and f"the two leads differ by {abs(db - da):.1f}, less than half the width" in table1
+    q = {e: report.quote_difference(*lead[e][:2]) for e in envs}
+    (dp, lp, hp), (df, lf, hf) = (report.difference_ci(*lead[e][:2]) for e in envs[::-1])
+    assert lf > 0 and lp < 0 < hp and dp < df  # the partially observable lead the smaller, its interval containing zero
+    assert (f"IS is ahead of MADDPG by {q['PP-N3-v0']} fully and {q['PP-N3-PO-v0']} partially observable, so these runs do not show "
+            "the larger lead when partially observable") in table1
+    assert abs(df - dp) < min(hp - lp, hf - lf) / 2 and f"the two leads differ by {abs(df - dp):.1f}, less than half the width" in table1
     assert float(m["partially observable"].split()[0]) > round(reference_returns("PP-N3-PO-v0")["heuristic"], 1) == 106.1  # "past its heuristic's 106.1"
+    trend = report.trend_table(table1_runs, envs=envs)
+    assert len(trend) == 4 and (trend["steps"] == 200_000).all() and (trend["trend"] == "rising").all()
+    assert "All four runs are still rising at 200,000 steps." in table1
+    # at 100,000 steps
+    d100 = table1_runs[table1_runs["step"] <= 100_000]
+    t100 = observability_table(d100, ["MADDPG", "IS"], *envs, references=refs).set_index("scheme")
+    assert (t100["steps"] == 100_000).all() and (t100["low"] > 0).all()
+    m1, i1 = t100.loc["MADDPG"], t100.loc["IS"]
+    lead1 = {e: report.quote_difference(*report.final_pair(d100, e, "IS", "MADDPG")[:2]) for e in envs}
+    assert all(report.difference_ci(*report.final_pair(d100, e, "IS", "MADDPG")[:2])[1] > 0 for e in envs)
+    assert (f"there MADDPG ended at {m1['partially observable']} partially against {m1['fully observable']} fully observable, a gap of "
+            f"{m1['partially minus fully']} beside IS's {i1['partially minus fully']} (normalised {m1['normalised, partially minus fully']} "
+            f"and {i1['normalised, partially minus fully']}), and IS led MADDPG by {lead1['PP-N3-PO-v0']} partially and "
+            f"{lead1['PP-N3-v0']} fully observable, both above zero") in table1
     repro = " ".join((BOOK / "reproduction.md").read_text().split())
     assert (f"ends higher partially observable too ({m['partially observable']} against {m['fully observable']}, a gap of "
             f"{m['partially minus fully']} beside IS's {i['partially minus fully']})") in repro
     beyond = " ".join((BOOK / "beyond_the_paper.md").read_text().split())
-    assert f"ends higher partially observable too ({m['partially minus fully']} against IS's {i['partially minus fully']}," in beyond
+    assert (f"ends higher partially observable too ({m['partially minus fully']} against IS's {i['partially minus fully']} at 200,000 steps, "
+            f"{m1['partially minus fully']} against {i1['partially minus fully']} at 100,000,") in beyond
+    # the MADDPG continuation's job time (the sweep log's) against the training wall time its second half logged
+    from is_core.runs import load_metrics
+    wall = load_metrics(BOOK / "results" / "PP-N3-PO-v0__maddpg__200000steps__seeds0-1-2-3-4__short").groupby("step")["wall_time_s"].max()
+    job = 2_243
+    assert 0.95 * job < wall[200_000] - wall[100_000] <= job and f"`--profile short-200k`, {job:,} s beside other training" in table1
+    # the partially observable IS run's cost, as it logged it
+    po = load_metrics(BOOK / "results" / TABLE1_IS["PP-N3-PO-v0"]).groupby("step")[["wall_time_s", "cpu_time_s"]].max().loc[200_000]
+    assert (f"resumed once from its 20,000-step checkpoint: {po['wall_time_s']:,.0f} s of logged training wall time, "
+            f"{po['cpu_time_s']:,.0f} s of CPU time, beside one other training job, against the dry run's 1.98 h)") in table1
 
 
 #: per scheme stored at 200,000 steps on PP N=2 and PP N=3 (trained from the start): the seeds whose first 100,000 steps

@@ -199,27 +199,59 @@ def test_pending_run_problems_names_each_fault(shards, tmp_path):
 PENDING_WEIGHTS = PENDING / "weights"
 
 
-@pytest.mark.parametrize("weights", sorted(PENDING_WEIGHTS.glob("*/weights.pt")) if PENDING_WEIGHTS.exists() else [],
-                         ids=lambda w: w.parent.name)
-def test_every_pending_weights_file_is_the_weights_of_a_run_stored_without_them(weights, tmp_path):
-    """runs/pending/weights/<run>/weights.pt: the weights of a run that book/results stores without them (no page
-    reads them yet, ``is_core.experiments.book_reads_weights``), kept in git so that the pages that will read them
-    need no retraining on a fresh machine (runs/pending/README.md). Each is a run's: only what evaluation needs, and
-    loaded into that run's learner it evaluates to the returns the run logged at its last step."""
+def pending_weights_problems(weights: Path, results: Path, scratch: Path) -> list[str]:
+    """What is wrong with ``runs/pending/weights/<run>/weights.pt``: it must be the weights of a run that ``results``
+    stores without them (no page reads them yet, ``is_core.experiments.book_reads_weights``), kept in git so that the
+    pages that will read them need no retraining on a fresh machine (runs/pending/README.md); only what evaluation
+    needs, and loaded into that run's learner it must evaluate to the returns the run logged at its last step."""
     from is_core.train import EVALUATION_PREFIX
 
-    stored = RESULTS / weights.parent.name
-    assert (stored / "config.json").exists(), f"{stored.name}: no stored run of that name in book/results"
-    assert not (stored / "weights.pt").exists(), f"{stored.name}: book/results holds its weights already; git rm -r {weights.parent}"
+    name, stored = weights.parent.name, results / weights.parent.name
+    if not (stored / "config.json").exists():
+        return [f"{name}: no stored run of that name in {results}"]
+    if (stored / "weights.pt").exists():
+        return [f"{name}: {results} holds its weights already; git rm -r {weights.parent}"]
     keys = torch.load(weights, map_location="cpu", weights_only=True).keys()
-    assert keys and all(k.startswith(EVALUATION_PREFIX) for k in keys)
-    run = tmp_path / stored.name
-    run.mkdir()
-    for name in ("config.json", "metrics.csv"):
-        shutil.copy(stored / name, run / name)
+    if not keys or not all(k.startswith(EVALUATION_PREFIX) for k in keys):
+        return [f"{name}: holds more than the evaluation's weights"]
+    run = scratch / name
+    run.mkdir(parents=True)
+    for f in ("config.json", "metrics.csv"):
+        shutil.copy(stored / f, run / f)
     shutil.copy(weights, run / "weights.pt")
     matches, got, want = evaluation_matches_log(run)  # the rule of the stored runs' own test (tests/test_stored_runs.py)
-    assert matches, (stored.name, got, want)
+    return [] if matches else [f"{name}: evaluates to {got}, logged {want}"]
+
+
+def test_every_pending_weights_file_is_the_weights_of_a_run_stored_without_them(tmp_path):
+    """Every file in runs/pending/weights passes :func:`pending_weights_problems` (the folder may be empty: its last
+    weights landed in book/results on 2026-12-25 with Table 1's 200,000-step runs)."""
+    files = sorted(PENDING_WEIGHTS.glob("*/weights.pt"))
+    problems = [p for i, w in enumerate(files) for p in pending_weights_problems(w, RESULTS, tmp_path / str(i))]
+    assert not problems, "\n".join(problems)
+
+
+def test_pending_weights_problems_names_each_fault(shards, tmp_path):
+    """The check above on a trained run: its weights kept aside pass, and each fault is named."""
+    root, a, _ = shards
+    from is_core.train import EVALUATION_PREFIX
+
+    results, pending = tmp_path / "results", tmp_path / "pending"
+    (results / a.name).mkdir(parents=True)
+    for f in ("config.json", "metrics.csv"):
+        shutil.copy(a / f, results / a.name / f)
+    (pending / a.name).mkdir(parents=True)
+    w = pending / a.name / "weights.pt"
+    state = {k: v for k, v in torch.load(a / "weights.pt", map_location="cpu", weights_only=True).items() if k.startswith(EVALUATION_PREFIX)}
+    torch.save(state, w)
+    assert pending_weights_problems(w, results, tmp_path / "s1") == []
+    assert pending_weights_problems(w, tmp_path / "none", tmp_path / "s2") == [f"{a.name}: no stored run of that name in {tmp_path / 'none'}"]
+    torch.save({**state, "critic.w": torch.zeros(1)}, w)
+    assert pending_weights_problems(w, results, tmp_path / "s3") == [f"{a.name}: holds more than the evaluation's weights"]
+    torch.save({k: torch.zeros_like(v) for k, v in state.items()}, w)  # other weights: other returns
+    assert pending_weights_problems(w, results, tmp_path / "s4")[0].startswith(f"{a.name}: evaluates to ")
+    shutil.copy(a / "weights.pt", results / a.name / "weights.pt")
+    assert pending_weights_problems(w, results, tmp_path / "s5") == [f"{a.name}: {results} holds its weights already; git rm -r {w.parent}"]
 
 
 def test_the_pending_runs_folder_is_tracked_and_its_checkpoints_are_not():

@@ -125,7 +125,7 @@ def test_store_moves_the_weights_of_a_run_a_longer_one_supersedes(tmp_path):
 def test_is_runs_past_table1s_budget_on_its_tasks_keep_no_weights_and_supersede_nothing(tmp_path):
     """Table 1 compares IS on the fully and partially observable PP N=3 at one budget: an IS run
     there past TABLE1_STEPS is stored without weights and leaves the run at that budget its own
-    (the 200,000-step PP N=3 run beside the 100,000-step one both tasks have); on every other setting
+    (a PP N=3 run at twice that budget beside the one at it); on every other setting
     the longest IS run keeps them (PP N=4 at 300,000 steps)."""
     from is_core.experiments import TABLE1_STEPS, TABLE1_TASKS, book_reads_weights, store_runs
 
