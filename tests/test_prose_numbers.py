@@ -55,6 +55,9 @@ FOLDER_SCHEME = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-O
 PP_N3_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: per setting, the schemes stored at 200,000 steps where the others stopped at 100,000
 AT_200K = {"PP-N2-v0": PP_N2_200K, "PP-N3-v0": PP_N3_200K}
+#: and Fig. 6's MADDPG-p, stored at 200,000 steps on PP N=2 (trained from the start; its first 100,000 steps repeat
+#: the stored 100,000-step run bit for bit)
+FIG6_200K = {"PP-N2-v0": ("MADDPG-p",)}
 
 
 def runs_200k(env: str) -> dict[str, str]:
@@ -71,8 +74,9 @@ def at_100k(quantities: list[tuple]) -> list[tuple]:
     200,000 steps too (:data:`AT_200K`), or a difference between two such schemes, becomes the same quantity from
     the evaluations up to 100,000 steps (the budget every scheme of the setting reached); the 200,000-step ones
     are listed on their own."""
-    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] in AT_200K
-            and all(lab in AT_200K[q[1]] for lab in q[2:]) else q for q in quantities]
+    at_200k = {env: AT_200K[env] + FIG6_200K.get(env, ()) for env in AT_200K}
+    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] in at_200k
+            and all(lab in at_200k[q[1]] for lab in q[2:]) else q for q in quantities]
 
 
 def diffs_200k(env: str) -> list[tuple]:
@@ -153,7 +157,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000),
            ("diff", "PP-N4-v0", "IS", "IS (H=7)")] + [("diff@", "PP-N4-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
-    ) + [("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)],
+    ) + [("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)]
+      + [("final", "PP-N2-v0", "MADDPG-p")] + [("diff", "PP-N2-v0", a, b) for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"))],
     "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
                             + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
@@ -201,7 +206,8 @@ QUOTED: dict[str, list[tuple]] = {
                                                           ("diff@", e, "MADDPG-p", "MADDPG", 50_000))]
         + [("diff", e, a, b) for e in ("PP-N2-v0", "PP-N3-v0") for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"),
                                                                           ("IS", "MADDPG"))]
-    ),
+    ) + [("final@", "PP-N2-v0", lab, 200_000) for lab in ("MADDPG", "MADDPG-p", "IS")]
+      + [("diff@", "PP-N2-v0", a, b, 200_000) for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"), ("IS", "MADDPG"))],
 }
 
 
@@ -1143,6 +1149,51 @@ def test_the_rerun_page_quotes_pp_n4_comm_oa_retrained_with_the_stored_runs_own_
     assert (f"`git worktree add ../at-8cd22be 8cd22be`, then in it `PYTHONPATH=. python -m is_core train --preset short "
             f"--env PP-N4-v0 --scheme comm_oa --seeds 0 1 2 3 4 --total-steps 12500 --out book/retrain_checks/{folder}`") in text
     assert "For PP $N=4$ the code is not the cause either, and that is measured" in text
+
+
+def test_the_reproduction_pages_opening_names_every_run_stored_at_200k(short_runs):
+    """The opening list of book/reproduction.md names the runs stored at 200,000 steps: a run landed there without the
+    list being rewritten fails here."""
+    ends = short_runs.groupby(["run", "env", "label"])["step"].max().reset_index()
+    at200 = {(r.env, r.label) for r in ends[ends["step"] == 200_000].itertuples()}
+    assert at200 == ({("PP-N2-v0", lab) for lab in SIX} | {("PP-N3-v0", lab) for lab in SIX} | {("PP-N2-v0", "MADDPG-p")}
+                     | {("PP-N4-v0", lab) for lab in PP_N4_200K} | {("PP-N3-PO-v0", lab) for lab in ("MADDPG", "IS")})
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert ("at 200,000 steps (`short-200k`, trained from the start) all six schemes of PP $N=2$ and of PP $N=3$, Fig. 6's MADDPG-p "
+            "on PP $N=2$, MADDPG and IS on PP $N=4$ and Table 1's IS and MADDPG partially observable") in text
+
+
+def test_the_fig6_pages_quote_pp_n2s_200k_maddpg_p_run(short_runs):
+    """fig6.md and the reproduction page at 200,000 steps on PP N=2: MADDPG-p the highest mean of the seven schemes,
+    the three of Fig. 6 still rising, IS minus MADDPG-p containing zero (claim 21 inconclusive, its point estimate
+    below zero), MADDPG-p's lead over MADDPG no longer above zero; the run's seeds and logged cost."""
+    from is_core.runs import load_metrics
+
+    run = "PP-N2-v0__maddpg_p-H5__200000steps__seeds0-1-2-3-4__short"
+    labels = SIX + ("MADDPG-p",)
+    means = {lab: report.final_per_seed(short_runs, "PP-N2-v0", lab).mean() for lab in labels}
+    assert max(means, key=means.get) == "MADDPG-p" and sorted(means.values())[-2] == means["ATOC"]
+    assert {report.final_pair(short_runs, "PP-N2-v0", "MADDPG-p", b)[2] for b in SIX} == {200_000}
+    trend = report.trend_table(short_runs, envs=["PP-N2-v0"], schemes=["MADDPG", "MADDPG-p", "IS"])
+    assert (trend["steps"] == 200_000).all() and (trend["trend"] == "rising").all()
+    fig6 = " ".join((BOOK / "experiments" / "fig6.md").read_text().split())
+    assert f"all three still rising (gains over the second half of the run {', '.join(trend['gain'].iloc[:2])} and {trend['gain'].iloc[2]})" in fig6
+    ci = {pair: report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", *pair)[:2]) for pair in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"))}
+    assert ci["IS", "MADDPG-p"][0] < 0 and all(lo < 0 < hi for _, lo, hi in ci.values())
+    assert "so claim 21 stays *inconclusive* at twice the budget, its point estimate still on the other side of the paper's" in fig6
+    assert f"MADDPG-p's mean is the highest of the seven schemes stored there (ATOC's is {means['ATOC']:.1f}" in fig6
+    x = report.final_per_seed(short_runs, "PP-N2-v0", "MADDPG-p")
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert f"MADDPG-p ends at {report.quote(x)} (" + ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}), the highest mean of the seven" in repro
+    m = load_metrics(BOOK / "results" / run).groupby("step")[["wall_time_s", "cpu_time_s"]].max().loc[200_000]
+    assert (f"The 200,000-step PP $N=2$ run logged {m['wall_time_s']:,.0f} s of training wall time and {m['cpu_time_s']:,.0f} s of CPU time, "
+            f"beside other training jobs and test runs, against the dry run's 0.97 h from the start ({m['wall_time_s'] / 3600 / 0.97:.2f}x and "
+            f"{m['cpu_time_s'] / 3600 / 0.97:.2f}x;") in fig6
+    # its first 100,000 steps are the stored 100,000-step run's, every logged number
+    old = load_metrics(BOOK / "results" / run.replace("200000steps", "100000steps"))
+    new = load_metrics(BOOK / "results" / run)
+    cols = [c for c in old.columns if c not in ("env_steps_per_s", "wall_time_s", "cpu_time_s")]  # the clocks differ
+    pd.testing.assert_frame_equal(new[new["step"] <= 100_000][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
 
 
 def test_the_fig6_page_quotes_the_100k_maddpg_p_runs_job_times_and_pp_n4_atocs_seeds():
