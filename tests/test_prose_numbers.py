@@ -1072,14 +1072,71 @@ def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_run
 
 
 
-def _cost_rows():
-    """The Fig. 3 cost table's rows: (setting, runs, job time) cells."""
+def _cost_rows(cells: int = 3):
+    """The Fig. 3 cost table's rows: their first ``cells`` cells (setting, runs, job time, dry run, ratio)."""
     text = (BOOK / "experiments" / "fig3.md").read_text()
     table = text.split("### What the runs cost", 1)[1].split("\n## ", 1)[0]
     rows = [[c.strip() for c in line.strip("|").split(" | ")] for line in table.splitlines()
             if line.startswith("| ") and not line.startswith(("| setting", "| ---"))]
     assert len(rows) >= 10
-    return [r[:3] for r in rows]
+    return [(r + [""] * cells)[:cells] for r in rows]
+
+
+def _cost_row_runs(setting: str, runs: str):
+    """A cost row's setting, budget, labels and the step its runs were continued from (None: from the start)."""
+    m = re.fullmatch(r"(PP|CN|TJ) \$N=(\d)\$, (?:to )?([\d,]+) steps", setting)
+    assert m, setting
+    names = runs.split(" (")[0]
+    labels = list(SIX) if names == "all six" else names.split(", ")
+    start = 50_000 if "continued from 50,000" in runs else 200_000 if "continued from 200,000" in runs else None
+    return f"{m[1]}-N{m[2]}-v0", int(m[3].replace(",", "")), labels, start
+
+
+def _logged_per_process(env: str, steps: int, label: str, start, column: str) -> list[float]:
+    """A stored run's logged ``column`` (``wall_time_s`` or ``cpu_time_s``) at its last step, less that at the step it
+    was continued from: one value, or one per seed shard it was merged from."""
+    from is_core.runs import load_metrics
+    from is_core.shards import shard_seeds
+
+    run = BOOK / "results" / f"{env}__{FOLDER_SCHEME[label]}__{steps}steps__seeds0-1-2-3-4__short"
+    metrics = load_metrics(run)
+    out = []
+    for part in shard_seeds(run):
+        m = metrics[metrics["seed"] == min(part)].set_index("step")[column]
+        assert m.index.max() == steps
+        out.append(m[steps] - (m[start] if start else 0.0))
+    return out
+
+
+@pytest.mark.parametrize("setting, runs, job, dry, ratio", _cost_rows(5))
+def test_the_fig3_cost_tables_ratios_and_cpu_times_are_the_runs_own(setting, runs, job, dry, ratio):
+    """The cost table's last two cells: each leading ratio is its job time over its dry-run price (one per run, or one
+    per price where a row gives two, the second with the clock factor), and each quoted CPU time is the one its run
+    logged (per process, less the part it was continued from), its ratio over the price as quoted."""
+    env, steps, labels, start = _cost_row_runs(setting, runs)
+    prices = [float(h) for h in re.findall(r"(\d+\.\d+) h", dry)]
+    head = re.match(r"((?:\d+\.\d+x(?:, | and |; )?)+)", ratio)
+    if job.endswith(" h in all") or not prices:
+        return
+    seconds = [int(x.replace(",", "")) for x in re.findall(r"([\d,]+) s", job)]
+    if head:
+        quoted = re.findall(r"\d+\.\d+(?=x)", head[1])
+        want = ([j / p for j, p in zip(seconds, prices)] if len(seconds) == len(prices)
+                else [seconds[0] / p for p in prices] if len(seconds) == 1 else None)
+        assert want is not None and len(quoted) == len(want), (setting, runs[:30], quoted, seconds, prices)
+        for q, w in zip(quoted, want):
+            digits = len(q.split(".")[1])
+            assert float(q) == round(w / 3600, digits), (setting, runs[:30], q, w / 3600)
+    cpu = re.search(r"([\d,]+) s(?: and ([\d,]+) s)? of CPU time(?:, what the dry run prices)?: (\d+\.\d+)x(?: and (\d+\.\d+)x)?", ratio)
+    if not cpu:
+        return
+    quoted_cpu = [int(c.replace(",", "")) for c in cpu.group(1, 2) if c]
+    quoted_ratio = [r for r in cpu.group(3, 4) if r]
+    logged = [c for lab in labels for c in _logged_per_process(env, steps, lab, start, "cpu_time_s")]
+    assert len(quoted_cpu) == len(logged) == len(quoted_ratio), (setting, runs[:30])
+    for q, c, r, p in zip(quoted_cpu, logged, quoted_ratio, prices if len(prices) == len(logged) else prices[-1:] * len(logged)):
+        assert q == round(c), (setting, runs[:30], q, c)
+        assert float(r) == round(q / 3600 / p, 2), (setting, runs[:30], r, q / 3600 / p)
 
 
 @pytest.mark.parametrize("setting, runs, job", _cost_rows())
@@ -1088,27 +1145,11 @@ def test_the_fig3_cost_tables_job_times_are_the_runs_own_training_wall_times(set
     as the run folder logged it (``wall_time_s`` at the last step, less that at the step it was
     continued from), plus the process's start and last save: between 1.000x and 1.025x. A row of
     "x.x h in all" is the sum of its runs' wall times, to one decimal of an hour."""
-    from is_core.runs import load_metrics
-
-    m = re.fullmatch(r"(PP|CN|TJ) \$N=(\d)\$, (?:to )?([\d,]+) steps", setting)
-    assert m, setting
-    env, steps = f"{m[1]}-N{m[2]}-v0", int(m[3].replace(",", ""))
-    names = runs.split(" (")[0]
-    labels = list(SIX) if names == "all six" else names.split(", ")
-    start = 50_000 if "continued from 50,000" in runs else 200_000 if "continued from 200,000" in runs else None
-
-    from is_core.shards import shard_seeds
+    env, steps, labels, start = _cost_row_runs(setting, runs)
 
     def walls(label):
         """The run's training wall time per process: one, or one per seed shard it was merged from."""
-        run = BOOK / "results" / f"{env}__{FOLDER_SCHEME[label]}__{steps}steps__seeds0-1-2-3-4__short"
-        metrics = load_metrics(run)
-        out = []
-        for part in shard_seeds(run):
-            m = metrics[metrics["seed"] == min(part)].set_index("step")["wall_time_s"]
-            assert m.index.max() == steps
-            out.append(m[steps] - (m[start] if start else 0.0))
-        return out
+        return _logged_per_process(env, steps, label, start, "wall_time_s")
 
     if job.endswith(" h in all"):
         assert float(job.split()[0]) == round(sum(sum(walls(lab)) for lab in labels) / 3600, 1)
