@@ -126,7 +126,7 @@ def test_is_runs_past_table1s_budget_on_its_tasks_keep_no_weights_and_supersede_
     """Table 1 compares IS on the fully and partially observable PP N=3 at one budget: an IS run
     there past TABLE1_STEPS is stored without weights and leaves the run at that budget its own
     (a PP N=3 run at twice that budget beside the one at it); on every other setting
-    the longest IS run keeps them (PP N=4 at 300,000 steps)."""
+    the longest IS run keeps them (PP N=4 at three times that budget)."""
     from is_core.experiments import TABLE1_STEPS, TABLE1_TASKS, book_reads_weights, store_runs
 
     res, keep = tmp_path / "results", tmp_path / "keep"
