@@ -281,7 +281,13 @@ def quoted_fewer_times_than_alike_quantities(text: str, quotes: list[tuple[str, 
     for s, values in quotes:
         alike.setdefault(s, set()).add(tuple(tuple(round(float(v), 9) for v in x) for x in values))
     # a string no quantity shares is the other test's (test_every_number_the_page_quotes_is_the_stored_runs)
-    return [f"{s!r}: {len(v)} quantities, {text.count(s)} on the page" for s, v in alike.items() if 1 < len(v) > text.count(s)]
+    return [f"{s!r}: {len(v)} quantities, {times_quoted(text, s)} on the page" for s, v in alike.items() if 1 < len(v) > times_quoted(text, s)]
+
+
+def times_quoted(text: str, quote: str) -> int:
+    """How many times ``quote`` stands on its own in ``text``: not as the tail of a longer number ("8.3 [1.0, 2.0]"
+    inside "18.3 [1.0, 2.0]", "0.1 [..]" inside "-0.1 [..]") nor followed by another digit."""
+    return len(re.findall(r"(?<![\d.+-])" + re.escape(quote) + r"(?!\d)", text))
 
 
 def test_a_string_two_quantities_share_must_be_quoted_for_each():
@@ -294,6 +300,12 @@ def test_a_string_two_quantities_share_must_be_quoted_for_each():
     assert quoted_fewer_times_than_alike_quantities("-0.1 [-1.0, 0.7] and -0.1 [-1.0, 0.7]", quotes) == []
     # the same quantity asked for twice (say, at 100,000 steps and as the run's final) is one quantity
     assert quoted_fewer_times_than_alike_quantities("-0.1 [-1.0, 0.7]", [quotes[0], quotes[0]]) == []
+    # a longer number that ends in the quote is not a quote of it
+    assert quoted_fewer_times_than_alike_quantities("-0.1 [-1.0, 0.7] and 1-0.1 [-1.0, 0.7]", quotes) != []
+    tail = [("8.3 [1.0, 2.0]", (h3,)), ("8.3 [1.0, 2.0]", (h5,))]
+    assert quoted_fewer_times_than_alike_quantities("18.3 [1.0, 2.0] and 8.3 [1.0, 2.0]", tail) == ["'8.3 [1.0, 2.0]': 2 quantities, 1 on the page"]
+    assert quoted_fewer_times_than_alike_quantities("-8.3 [1.0, 2.0], 8.3 [1.0, 2.0]0 and 8.3 [1.0, 2.0]", tail) != []
+    assert quoted_fewer_times_than_alike_quantities("(8.3 [1.0, 2.0]) and 8.3 [1.0, 2.0].", tail) == []
 
 
 @pytest.mark.parametrize("page", sorted(QUOTED))
