@@ -1216,6 +1216,24 @@ def test_the_reproduction_pages_opening_names_every_run_stored_at_200k(short_run
             "on PP $N=2$, MADDPG and IS on PP $N=4$ and Table 1's IS and MADDPG partially observable") in text
 
 
+def test_the_fig6_pages_third_figure_draws_each_scheme_at_its_longest_stored_run():
+    """fig6.md's sentence on the third figure: the book profile's fig6 notebook reads each scheme from its longest
+    stored run up to short-200k, which gives PP N=2's three schemes at 200,000 steps and PP N=3's MADDPG and IS at
+    200,000, MADDPG-p at 100,000."""
+    from is_core.book import PROFILES
+    from is_core.sweep import stored_at_longest
+
+    p = PROFILES["book"]["fig6"]
+    profiles = list(dict.fromkeys(x for x in (p["profile"], p["longer_profile"], *p["between_profiles"], p["longest_profile"]) if x))
+    longest, _, _ = stored_at_longest(p["longest_experiments"], profiles, BOOK / "results", schemes=p["schemes"])
+    ends = longest.groupby(["env", "label"])["step"].max().to_dict()
+    assert ends == {("PP-N2-v0", "MADDPG"): 200_000, ("PP-N2-v0", "MADDPG-p"): 200_000, ("PP-N2-v0", "IS"): 200_000,
+                    ("PP-N3-v0", "MADDPG"): 200_000, ("PP-N3-v0", "MADDPG-p"): 100_000, ("PP-N3-v0", "IS"): 200_000}
+    text = " ".join((BOOK / "experiments" / "fig6.md").read_text().split())
+    assert ("up to `short-200k`, so on PP $N=2$ all three at 200,000 steps, and on PP $N=3$ MADDPG and IS at 200,000 and "
+            "MADDPG-p at 100,000)") in text
+
+
 def test_the_fig6_pages_quote_pp_n2s_200k_maddpg_p_run(short_runs):
     """fig6.md and the reproduction page at 200,000 steps on PP N=2: MADDPG-p the highest mean of the seven schemes,
     the three of Fig. 6 still rising, IS minus MADDPG-p containing zero (claim 21 inconclusive, its point estimate
