@@ -210,6 +210,50 @@ def attention_over_time(record: dict) -> pd.DataFrame:
     return pd.DataFrame({"seed": seed.ravel(), "t": t.ravel(), "k": k.ravel(), "weight": alpha.numpy().ravel()})
 
 
+def prey_attention(record: dict, env_id: str) -> pd.DataFrame:
+    """Fig. 5's "the attention weight is highest at the imagined step where the agent reaches a prey", measured on
+    predator-prey: for every agent and step ``t`` whose imagined trajectory reaches a prey (its imagined own position,
+    at some step ``k = 0..H-1``, within touching distance of a prey alive at ``t``), ``k*`` is the first such step.
+    Per seed: ``samples`` (such agent-steps) and their ``share`` of all agent-steps; ``hit``, the share of them whose
+    most attended step is ``k*``, beside ``chance``, what that share is when the most attended step does not depend on
+    ``k*`` (the sum over ``k`` of the two steps' marginal frequencies); and ``excess``, the mean of the weight at ``k*``
+    less the weight the same agent-step gives a step drawn from ``k*``'s marginal (0 when attention ignores where a
+    prey is reached, whatever its profile over ``k``).
+
+    ``record`` from :func:`is_core.train.evaluate` with ``record=True`` on a predator-prey task (observations hold
+    the absolute positions of all predators, then all prey; a removed prey reads ``(0, 0)``)."""
+    from .envs import make
+
+    env = make(env_id)
+    n, touch = env.n_agents, env.radius + env.prey_radius
+    obs = torch.as_tensor(record["obs"])[:-1].transpose(2, 3)        # [T, S, N, E, O], the observation at t
+    traj = torch.as_tensor(record["trajectory"])                     # [T, S, N, E, H, O+A]
+    alpha = torch.as_tensor(record["attention"])                     # [T, S, N, E, H]
+    h = traj.shape[4]
+    own = torch.diagonal(traj[..., :2 * n].unflatten(-1, (n, 2)), dim1=2, dim2=5)  # [T, S, E, H, 2, N]
+    own = own.permute(0, 1, 5, 2, 3, 4)                              # [T, S, N, E, H, 2]: agent i's own imagined position
+    prey = obs[..., 2 * n:].unflatten(-1, (-1, 2))                   # [T, S, N, E, P, 2]
+    alive = prey.abs().sum(-1) > 0
+    dist = (own.unsqueeze(-2) - prey.unsqueeze(-3)).norm(dim=-1)     # [T, S, N, E, H, P]
+    reach = ((dist <= touch) & alive.unsqueeze(-2)).any(-1)          # [T, S, N, E, H]
+    has = reach.any(-1)
+    kstar = reach.to(torch.int64).argmax(-1)                          # the first step that reaches one
+    top = alpha.argmax(-1)
+    rows = []
+    for s in range(traj.shape[1]):
+        m = has[:, s]
+        k, a, w = kstar[:, s][m], top[:, s][m], alpha[:, s][m]       # [samples], [samples], [samples, H]
+        if k.numel() == 0:
+            rows.append({"seed": s, "samples": 0, "share": 0.0, "hit": float("nan"), "chance": float("nan"), "excess": float("nan")})
+            continue
+        pk = torch.bincount(k, minlength=h).to(w.dtype) / k.numel()
+        pa = torch.bincount(a, minlength=h).to(w.dtype) / a.numel()
+        excess = w.gather(-1, k.unsqueeze(-1)).squeeze(-1) - (w * pk).sum(-1)
+        rows.append({"seed": s, "samples": int(k.numel()), "share": float(m.to(w.dtype).mean()),
+                     "hit": float((a == k).to(w.dtype).mean()), "chance": float((pa * pk).sum()), "excess": float(excess.mean())})
+    return pd.DataFrame(rows)
+
+
 def stored_runs(results: str | Path, envs: Sequence[str], schemes: Sequence[str] = COMMUNICATING,
                 recipes: Sequence[str] | None = None) -> list[str]:
     """The finished run folders (with their final ``weights.pt``) below ``results`` of ``schemes`` on

@@ -220,3 +220,36 @@ def test_the_sensing_range_sweep_is_one_cross_evaluation_per_range(tmp_path):
     full = an.cross_summary(an.cross_evaluation(tmp_path, [run], ["PP-N3-v0"], episodes=3))
     # a range of 0.5 is the registered partially observable task; 5 covers the square, the fully observable one
     assert sweep["mean"].tolist() == pytest.approx([po["mean"].iloc[0], full["mean"].iloc[0]])
+
+
+def test_prey_attention_finds_the_step_that_reaches_a_live_prey_and_scores_attention_against_chance():
+    """PP N=2 (9 prey on the lattice {0.1, 0.5, 0.9}^2, touching distance 0.125), two seeds, two steps, H = 3. Agent 0
+    imagines itself reaching prey (0.5, 0.5) at k = 2, agent 1 prey (0.9, 0.9) at k = 1; the position each imagines for
+    the other agent touches a prey at every step (only one's own position counts). At t = 1 agent 0's trajectory
+    reaches only the removed prey (0.1, 0.1), so that agent-step is no sample. Seed 0 attends one-hot to k*, seed 1
+    uniformly."""
+    n, o_dim, h = 2, 2 * (2 + 9), 3
+    lattice = [(x, y) for x in (0.1, 0.5, 0.9) for y in (0.1, 0.5, 0.9)]
+    obs = torch.zeros(3, 2, 1, n, o_dim)                       # [T+1, S, E, N, O]
+    ents = [(0.3, 0.3), (0.7, 0.7)] + lattice
+    ents[2] = (0.0, 0.0)                                       # prey (0.1, 0.1) removed
+    obs[:] = torch.tensor(ents).flatten()
+    own = {(0, 0): [(0.3, 0.3), (0.3, 0.3), (0.5, 0.5)], (0, 1): [(0.7, 0.7), (0.9, 0.9), (0.9, 0.9)],
+           (1, 0): [(0.3, 0.3), (0.1, 0.1), (0.3, 0.3)], (1, 1): [(0.7, 0.7), (0.9, 0.9), (0.7, 0.7)]}
+    traj = torch.zeros(2, 2, n, 1, h, o_dim + 2)               # [T, S, N, E, H, O+A]
+    for (t, i), path in own.items():
+        for k, p in enumerate(path):
+            traj[t, :, i, 0, k, :o_dim] = obs[t, 0, 0, i]
+            traj[t, :, i, 0, k, 2 * i:2 * i + 2] = torch.tensor(p)
+            traj[t, :, i, 0, k, 2 * (1 - i):2 * (1 - i) + 2] = torch.tensor((0.5, 0.5))  # the other agent, on a prey
+    kstar = {(0, 0): 2, (0, 1): 1, (1, 1): 1}
+    alpha = torch.full((2, 2, n, 1, h), 1.0 / h)
+    for (t, i), k in kstar.items():
+        alpha[t, 0, i, 0] = torch.nn.functional.one_hot(torch.tensor(k), h).float()
+    alpha[1, 0, 0, 0] = torch.tensor([1.0, 0.0, 0.0])         # the non-sample's weights play no part
+    df = an.prey_attention({"obs": obs, "trajectory": traj, "attention": alpha}, "PP-N2-v0").set_index("seed")
+    assert df["samples"].tolist() == [3, 3] and df["share"].tolist() == pytest.approx([0.75, 0.75])
+    # k* is 2 once and 1 twice: chance = sum_k p(top = k) p(k* = k)
+    assert df.loc[0, "hit"] == 1.0 and df.loc[0, "chance"] == pytest.approx((1 / 3) ** 2 + (2 / 3) ** 2)
+    assert df.loc[0, "excess"] == pytest.approx(1 - ((1 / 3) ** 2 + (2 / 3) ** 2))
+    assert df.loc[1, "hit"] == 0.0 and df.loc[1, "chance"] == 0.0 and df.loc[1, "excess"] == pytest.approx(0.0, abs=1e-7)

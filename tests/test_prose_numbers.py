@@ -1216,6 +1216,34 @@ def test_the_reproduction_pages_opening_names_every_run_stored_at_200k(short_run
             "on PP $N=2$, MADDPG and IS on PP $N=4$ and Table 1's IS and MADDPG partially observable") in text
 
 
+def test_the_fig5_page_judges_claims_12_and_13_on_the_run_it_draws():
+    """fig5.md's verdicts, on the IS run the fig5 notebook draws under the book profile (TABLE1_STEPS): claim 13 by
+    is_core.analysis.prey_attention over 10 evaluation episodes per seed, as the notebook measures it (the rule's
+    interval contains zero: inconclusive), claim 12's prediction part by the imagination's accuracy (every observation
+    ratio's interval below 1)."""
+    from is_core import analysis
+    from is_core.experiments import mean_ci95
+    from is_core.train import evaluate, load_learner
+
+    run = BOOK / "results" / TABLE1_IS["PP-N3-v0"]
+    learner, cfg = load_learner(run)
+    reach = analysis.prey_attention(evaluate(learner, cfg.env, cfg.seeds, 10, cfg.eval_seed, record=True), cfg.env)
+    (hm, hl, hh), (xm, xl, xh) = mean_ci95((reach["hit"] - reach["chance"]).tolist()), mean_ci95(reach["excess"].tolist())
+    assert hl < 0 < hh and xl < 0 < xh  # inconclusive, and no excess weight either
+    text = " ".join((BOOK / "experiments" / "fig5.md").read_text().split())
+    assert (f"On the 200,000-step run {reach['share'].mean():.1%} of the agent-steps reach a prey within the horizon (the nine prey are "
+            f"dense), and their most attended step is $k^*$ in {reach['hit'].mean():.3f} of them against chance's "
+            f"{reach['chance'].mean():.3f}: a difference of {hm:+.3f} [{hl:.3f}, {hh:.3f}], so claim 13 is *inconclusive*") in text
+    assert f"by {xm:+.4f} [{xl:.4f}, {xh:.4f}], nothing beside weights that span" in text
+    acc, att = analysis.imagination_study(BOOK / "results", [run.name], 10)
+    obs = analysis.accuracy_summary(acc).query("quantity == 'observation'")
+    assert (obs["high"] < 1).all() and f"(error ratios {obs['ratio'].min():.2f} to {obs['ratio'].max():.2f}, every interval below 1)" in text
+    steps = analysis.steps_table(acc, att)
+    assert f"weights that span {steps['attention'].min():.3f} to {steps['attention'].max():.3f}" in text
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert "claim 13 (attention highest at the imagined step that reaches a prey) is *inconclusive* there" in repro
+
+
 def test_the_fig6_pages_third_figure_draws_each_scheme_at_its_longest_stored_run():
     """fig6.md's sentence on the third figure: the book profile's fig6 notebook reads each scheme from its longest
     stored run up to short-200k, which gives PP N=2's three schemes at 200,000 steps and PP N=3's MADDPG and IS at
