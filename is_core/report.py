@@ -106,6 +106,35 @@ def difference_ci(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
     return d, float(ci.low), float(ci.high)
 
 
+def welch_power(d: float, sd_a: float, sd_b: float, n: int, alpha: float = 0.05) -> float:
+    """The probability that :func:`difference_ci`'s 95% interval (``alpha = 0.05``) excludes zero with ``n`` seeds per
+    scheme, were the true difference of the means ``d`` and the seeds' standard deviations ``sd_a`` and ``sd_b``: the
+    two-sided Welch test's power, from the noncentral t distribution with the Welch-Satterthwaite degrees of freedom."""
+    from scipy import stats
+
+    va, vb = sd_a ** 2 / n, sd_b ** 2 / n
+    if va + vb == 0:
+        return 1.0 if d != 0 else 0.0
+    dof = (va + vb) ** 2 / ((va ** 2 + vb ** 2) / (n - 1))
+    nc, crit = d / math.sqrt(va + vb), stats.t.ppf(1 - alpha / 2, dof)
+    return float(stats.nct.sf(crit, dof, nc) + stats.nct.cdf(-crit, dof, nc))
+
+
+def seeds_to_decide(a: np.ndarray, b: np.ndarray, power: float = 0.8, max_seeds: int = 1000) -> int | None:
+    """How many seeds per scheme would tell ``a``'s mean from ``b``'s (the 95% Welch interval of the difference
+    excluding zero) with probability ``power``, were the observed difference and spreads the true ones; ``None`` past
+    ``max_seeds`` (a difference near zero needs more than any budget)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    d, sa, sb = float(a.mean() - b.mean()), float(a.std(ddof=1)), float(b.std(ddof=1))
+    lo, hi = 2, max_seeds
+    if welch_power(d, sa, sb, hi) < power:
+        return None
+    while lo < hi:  # the power grows with the seeds
+        mid = (lo + hi) // 2
+        lo, hi = (mid + 1, hi) if welch_power(d, sa, sb, mid) < power else (lo, mid)
+    return lo
+
+
 def _fmt(x: np.ndarray) -> str:
     from .experiments import mean_ci95
 

@@ -1216,6 +1216,28 @@ def test_the_reproduction_pages_opening_names_every_run_stored_at_200k(short_run
             "on PP $N=2$, MADDPG and IS on PP $N=4$ and Table 1's IS and MADDPG partially observable") in text
 
 
+def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
+    """The "Seeds that would decide" bullet: report.seeds_to_decide on each quoted comparison at 200,000 steps, and its
+    reading (the claim 7 and claim 6 comparisons it names need hundreds of seeds, far past any budget here)."""
+    n = {(env, a, b): report.seeds_to_decide(*report.final_pair(short_runs, env, a, b)[:2])
+         for env, pairs in {"PP-N3-v0": [("IS", x) for x in ("TarMAC", "DIAL", "Comm-OA", "ATOC")]
+                            + [(x, "MADDPG") for x in ("TarMAC", "DIAL", "Comm-OA", "ATOC", "IS")],
+                            "PP-N2-v0": [("IS", x) for x in ("MADDPG-p", "ATOC", "DIAL", "TarMAC", "Comm-OA", "MADDPG")]}.items()
+         for a, b in pairs}
+    assert {report.final_pair(short_runs, env, a, b)[2] for env, a, b in n} == {200_000}
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    p3, p2 = (lambda *k: n[("PP-N3-v0", *k)]), (lambda *k: n[("PP-N2-v0", *k)])
+    assert (f"on PP $N=3$ at 200,000 steps, for IS minus TarMAC {p3('IS', 'TarMAC')}, minus DIAL {p3('IS', 'DIAL')}, minus Comm-OA "
+            f"{p3('IS', 'Comm-OA')} and minus ATOC {p3('IS', 'ATOC')} (claim 7), and for TarMAC, DIAL and Comm-OA minus MADDPG "
+            f"{p3('TarMAC', 'MADDPG')}, {p3('DIAL', 'MADDPG')} and {p3('Comm-OA', 'MADDPG')} (claims 3, 2 and 1's part there; ATOC and "
+            f"IS minus MADDPG, whose intervals exclude zero with 5, give {p3('ATOC', 'MADDPG')} and {p3('IS', 'MADDPG')}); on PP $N=2$ at "
+            f"200,000 steps, for IS minus MADDPG-p {p2('IS', 'MADDPG-p')} (claim 21, on the side opposite the paper's), minus ATOC "
+            f"{p2('IS', 'ATOC')}, minus DIAL {p2('IS', 'DIAL')}, minus TarMAC {p2('IS', 'TarMAC')}, minus Comm-OA {p2('IS', 'Comm-OA')} "
+            f"and minus MADDPG {p2('IS', 'MADDPG')}.") in text
+    assert min(p3("IS", "ATOC"), p3("IS", "Comm-OA"), p2("IS", "Comm-OA"), p2("IS", "MADDPG")) > 100
+    assert report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", "IS", "MADDPG-p")[:2])[0] < 0
+
+
 def test_the_fig5_page_judges_claims_12_and_13_on_the_run_it_draws():
     """fig5.md's verdicts, on the IS run the fig5 notebook draws under the book profile (TABLE1_STEPS): claim 13 by
     is_core.analysis.prey_attention over 10 evaluation episodes per seed, as the notebook measures it (the rule's

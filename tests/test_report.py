@@ -397,3 +397,21 @@ def test_observability_table_reads_both_tasks_at_the_steps_both_reached_with_wel
     assert (row["gap_normalised"], row["low_normalised"], row["high_normalised"]) == pytest.approx((dn, lon, hin))
     assert dn == pytest.approx(1.4 - 0.1)
     assert "gap_normalised" not in observability_table(df, ["IS"]).columns
+
+
+def test_welch_power_matches_a_simulation_and_seeds_to_decide_is_the_smallest_that_reaches_it():
+    from scipy import stats
+
+    from is_core.report import seeds_to_decide, welch_power
+
+    rng = np.random.default_rng(0)
+    d, sa, sb, n = 10.0, 12.0, 8.0, 8
+    hits = [stats.ttest_ind(rng.normal(d, sa, n), rng.normal(0, sb, n), equal_var=False).pvalue < 0.05 for _ in range(4000)]
+    assert welch_power(d, sa, sb, n) == pytest.approx(np.mean(hits), abs=0.025)
+    assert welch_power(0.0, sa, sb, n) == pytest.approx(0.05, abs=0.005)  # no difference: the test's size
+    # observed samples whose difference and spreads are exactly d, sa and sb (for n = 5)
+    z = np.array([-1.2649111, -0.6324555, 0.0, 0.6324555, 1.2649111])  # mean 0, sample sd 1
+    a, b = d + sa * z, sb * z
+    k = seeds_to_decide(a, b)
+    assert welch_power(d, sa, sb, k) >= 0.8 > welch_power(d, sa, sb, k - 1)
+    assert seeds_to_decide(a, a) is None and seeds_to_decide(a, b, power=0.5) < k
