@@ -330,6 +330,16 @@ def test_the_reproduction_page_quotes_table1s_weights_as_the_stored_is_runs_give
     lead_po = min(po[0], po[1]) - po[2:].max()
     assert 0.01 <= lead_po < 0.02 and abs(po[1] - po[2] - lead_po) < 1e-12 and (po[:-1] > po[1:]).all()
     assert f"with $k+1$ ahead of $k+2$ by {lead_po:.3f}, past the rule's 0.01 (the paper's lead is 0.05): claim 20 is *reproduced*, narrowly" in text
+    # per seed (the same 10 episodes each): the lead of k and k+1 over every other step
+    import torch
+
+    from is_core.train import evaluate, load_learner
+
+    learner, cfg = load_learner(BOOK / "results" / TABLE1_IS["PP-N3-PO-v0"])
+    w = torch.as_tensor(evaluate(learner, cfg.env, cfg.seeds, 10, cfg.eval_seed, record=True)["attention"]).mean(dim=(0, 2, 3))
+    leads = [float(torch.minimum(r[0], r[1]) - r[2:].max()) for r in w]
+    assert (f"per seed the lead is {min(leads):.3f} to {max(leads):.3f}, past 0.01 on {sum(x >= 0.01 for x in leads)} of the five;"
+            .replace("on 3 of", "on three of")) in text
     assert min(fo[0], fo[4]) - fo[1:4].max() < 0.01 and fo.argmin() == 4
     assert f"Fully observable, $k$ leads $k+1$ by {fo[0] - fo[1]:.3f} but $k+4$ is the least attended step" in text
     assert "so claim 19 is *not reproduced*" in text
