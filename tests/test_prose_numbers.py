@@ -1248,6 +1248,34 @@ def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
     assert report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", "IS", "MADDPG-p")[:2])[0] < 0
 
 
+def test_the_intro_pages_summary_counts_the_verdicts_as_the_reproduction_notebook_makes_them(short_runs):
+    """book/intro.md's "What reproduces here": the claims' verdicts and their parts', from report.claim_checks and
+    report.verdict_table on the short recipe's stored runs with the notebook's arguments (5 episodes for the weights)."""
+    from is_core.experiments import table1_weights
+    from is_core.report import claim_checks, verdict_table
+    from is_core.train import reference_returns
+
+    pp3 = short_runs[short_runs["env"].isin(["PP-N3-v0", "PP-N3-PO-v0"])]
+    args = dict(attention=table1_weights(BOOK / "results", pp3, 5), last=3,
+                references={e: reference_returns(e) for e in short_runs["env"].unique()})
+    claims = {c["#"]: c["verdict"] for c in claim_checks(short_runs, **args)}
+    assert len(claims) == 22 and claims[20] == "reproduced" and claims[19] == "not reproduced"
+    assert {k: v for k, v in claims.items() if k not in (12, 13, 19, 20)} == {k: "inconclusive" for k in claims if k not in (12, 13, 19, 20)}
+    parts = verdict_table(short_runs, **args)
+    parts = parts[~parts["#"].isin([19, 20])]
+    verdict = parts["effect"].str.extract(r"\((.*)\)$")[0]
+    assert len(parts) == 72 and (verdict == "reproduced").sum() == 5 and (verdict == "not reproduced").sum() == 0
+    shown = parts[verdict == "reproduced"]
+    assert sorted(zip(shown["setting"], shown["comparison"])) == [
+        ("CN-N3-v0", "Comm-OA minus MADDPG"), ("PP-N3-v0", "ATOC minus MADDPG"), ("PP-N3-v0", "IS minus MADDPG"),
+        ("TJ-N3-v0", "IS (H=3) minus MADDPG"), ("TJ-N4-v0", "Comm-OA minus MADDPG")]
+    text = " ".join((BOOK / "intro.md").read_text().split())
+    assert ("Of the paper's 22 claims in that page's numbering, one is *reproduced*: with partial observation the current and the "
+            "next imagined steps get the most attention (claim 20, narrowly); one is *not reproduced*") in text
+    assert "and the other 18 are *inconclusive*. Of the 72 comparisons those 18 are made of, 5 are *reproduced*" in text
+    assert "and none is contradicted: the other 67 have 95% intervals that contain zero" in text
+
+
 def test_the_fig5_page_judges_claims_12_and_13_on_the_run_it_draws():
     """fig5.md's verdicts, on the IS run the fig5 notebook draws under the book profile (TABLE1_STEPS): claim 13 by
     is_core.analysis.prey_attention over 10 evaluation episodes per seed, as the notebook measures it (the rule's
