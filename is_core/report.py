@@ -112,6 +112,8 @@ def welch_power(d: float, sd_a: float, sd_b: float, n: int, alpha: float = 0.05)
     two-sided Welch test's power, from the noncentral t distribution with the Welch-Satterthwaite degrees of freedom."""
     from scipy import stats
 
+    if n < 2:
+        raise ValueError(f"welch_power needs at least 2 seeds per scheme (an interval over seeds), got n={n}")
     va, vb = sd_a ** 2 / n, sd_b ** 2 / n
     if va + vb == 0:
         return 1.0 if d != 0 else 0.0

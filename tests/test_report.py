@@ -415,3 +415,5 @@ def test_welch_power_matches_a_simulation_and_seeds_to_decide_is_the_smallest_th
     k = seeds_to_decide(a, b)
     assert welch_power(d, sa, sb, k) >= 0.8 > welch_power(d, sa, sb, k - 1)
     assert seeds_to_decide(a, a) is None and seeds_to_decide(a, b, power=0.5) < k
+    with pytest.raises(ValueError, match="at least 2 seeds"):
+        welch_power(d, sa, sb, 1)
