@@ -210,6 +210,40 @@ def attention_over_time(record: dict) -> pd.DataFrame:
     return pd.DataFrame({"seed": seed.ravel(), "t": t.ravel(), "k": k.ravel(), "weight": alpha.numpy().ravel()})
 
 
+def others_prediction(record: dict, n_agents: int, window: int = 10) -> pd.DataFrame:
+    """Fig. 5's "each agent roughly predicts other agents' future actions" and "the mismatch will gradually decrease as
+    the episode progresses", measured on predator-prey: per seed and imagined step ``k = 1..H-1``, the mean distance
+    between agent ``i``'s imagined position of every other agent ``j`` at ``t + k`` and ``j``'s true position there
+    (``error``), the same for "they stand still" (their positions at ``t``, ``standstill``), their ``ratio``, and both
+    errors over the first and the last ``window`` times ``t`` whose ``t + k`` is in the episode (``early``, ``late``,
+    ``early_standstill``, ``late_standstill``: whether the agents simply move less late in the episode).
+
+    ``record`` from :func:`is_core.train.evaluate` with ``record=True`` on a predator-prey task (observations begin
+    with the absolute positions of all predators)."""
+    obs = torch.as_tensor(record["obs"])                              # [T+1, S, E, N, O]
+    traj = torch.as_tensor(record["trajectory"])                      # [T, S, N, E, H, O+A]
+    t_len, s, h = traj.shape[0], traj.shape[1], traj.shape[4]
+    n = n_agents
+    true = obs[..., 0, :2 * n].unflatten(-1, (n, 2))                  # [T+1, S, E, N(j), 2], every agent's position
+    imagined = traj[..., :2 * n].unflatten(-1, (n, 2))                # [T, S, N(i), E, H, N(j), 2]
+    others = ~torch.eye(n, dtype=torch.bool)                          # [i, j]: j is another agent than i
+    rows = []
+    for k in range(1, h):
+        t = t_len - k                                                 # times 0..T-1-k
+        dist = (imagined[:t, :, :, :, k] - true[k:k + t].unsqueeze(2)).norm(dim=-1)   # [t, S, i, E, j]
+        still = (true[:t] - true[k:k + t]).norm(dim=-1).unsqueeze(2).expand_as(dist)  # j's standing still
+        mask = others[:, None, :].expand(n, dist.shape[3], n)        # [i, E, j]
+        err = dist[..., mask].mean(-1)                                # [t, S]
+        base = still[..., mask].mean(-1)
+        w = min(window, t)
+        for seed in range(s):
+            e, b = float(err[:, seed].mean()), float(base[:, seed].mean())
+            rows.append({"seed": seed, "k": k, "error": e, "standstill": b, "ratio": e / b if b > 0 else float("nan"),
+                         "early": float(err[:w, seed].mean()), "late": float(err[-w:, seed].mean()),
+                         "early_standstill": float(base[:w, seed].mean()), "late_standstill": float(base[-w:, seed].mean())})
+    return pd.DataFrame(rows)
+
+
 def prey_attention(record: dict, env_id: str) -> pd.DataFrame:
     """Fig. 5's "the attention weight is highest at the imagined step where the agent reaches a prey", measured on
     predator-prey: for every agent and step ``t`` whose imagined trajectory reaches a prey (its imagined own position,

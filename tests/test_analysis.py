@@ -253,3 +253,25 @@ def test_prey_attention_finds_the_step_that_reaches_a_live_prey_and_scores_atten
     assert df.loc[0, "hit"] == 1.0 and df.loc[0, "chance"] == pytest.approx((1 / 3) ** 2 + (2 / 3) ** 2)
     assert df.loc[0, "excess"] == pytest.approx(1 - ((1 / 3) ** 2 + (2 / 3) ** 2))
     assert df.loc[1, "hit"] == 0.0 and df.loc[1, "chance"] == 0.0 and df.loc[1, "excess"] == pytest.approx(0.0, abs=1e-7)
+
+
+def test_others_prediction_scores_the_imagined_positions_of_the_other_agents_only():
+    """PP N=2, one seed, one episode, T = 4, H = 3: agent 1 moves +0.1 in x per step, agent 0 stands still. Agent 0
+    imagines agent 1 exactly; agent 1 imagines agent 0 off by 0.3 in y; each imagines itself far off (not scored)."""
+    n, o_dim, h, t_len = 2, 2 * (2 + 9), 3, 4
+    obs = torch.zeros(t_len + 1, 1, 1, n, o_dim)
+    pos = lambda t: torch.tensor([[0.2, 0.2], [0.1 + 0.1 * t, 0.5]])  # noqa: E731
+    for t in range(t_len + 1):
+        obs[t, 0, 0, :, :2 * n] = pos(t).flatten()
+    traj = torch.zeros(t_len, 1, n, 1, h, o_dim + 2)
+    for t in range(t_len):
+        for k in range(h):
+            future = pos(t + k).clone()
+            traj[t, 0, 0, 0, k, :2 * n] = torch.cat([torch.tensor([9.0, 9.0]), future[1]])   # agent 0: itself off, agent 1 exact
+            traj[t, 0, 1, 0, k, :2 * n] = torch.cat([future[0] + torch.tensor([0.0, 0.3]), torch.tensor([9.0, 9.0])])
+    df = an.others_prediction({"obs": obs, "trajectory": traj}, n, window=2).set_index("k")
+    # error: the mean of 0 (agent 0 on agent 1) and 0.3 (agent 1 on agent 0); standing still: agent 1 moved 0.1 k, agent 0 not
+    assert df["error"].tolist() == pytest.approx([0.15, 0.15])
+    assert df["standstill"].tolist() == pytest.approx([0.05, 0.10])
+    assert df["ratio"].tolist() == pytest.approx([3.0, 1.5])
+    assert df.loc[1, "early"] == pytest.approx(0.15) and df.loc[1, "late_standstill"] == pytest.approx(0.05)

@@ -1279,8 +1279,9 @@ def test_the_intro_pages_summary_counts_the_verdicts_as_the_reproduction_noteboo
 def test_the_fig5_page_judges_claims_12_and_13_on_the_run_it_draws():
     """fig5.md's verdicts, on the IS run the fig5 notebook draws under the book profile (TABLE1_STEPS): claim 13 by
     is_core.analysis.prey_attention over 10 evaluation episodes per seed, as the notebook measures it (the rule's
-    interval contains zero: inconclusive), claim 12's prediction part by the imagination's accuracy (every observation
-    ratio's interval below 1)."""
+    interval contains zero: inconclusive), claim 12's two measured readings by is_core.analysis.others_prediction on
+    the same episodes (the others' positions beat standing still at every step; the mismatch falls over the episode,
+    more than the agents' own motion does)."""
     from is_core import analysis
     from is_core.experiments import mean_ci95
     from is_core.train import evaluate, load_learner
@@ -1297,7 +1298,20 @@ def test_the_fig5_page_judges_claims_12_and_13_on_the_run_it_draws():
     assert f"by {xm:+.4f} [{xl:.4f}, {xh:.4f}], nothing beside weights that span" in text
     acc, att = analysis.imagination_study(BOOK / "results", [run.name], 10)
     obs = analysis.accuracy_summary(acc).query("quantity == 'observation'")
-    assert (obs["high"] < 1).all() and f"(error ratios {obs['ratio'].min():.2f} to {obs['ratio'].max():.2f}, every interval below 1)" in text
+    assert (obs["high"] < 1).all() and f"(ratios {obs['ratio'].min():.2f} to {obs['ratio'].max():.2f}, {{doc}}`../beyond_the_paper`)" in text
+    # claim 12's two measured readings: the other agents' positions, and the mismatch over the episode
+    record = evaluate(learner, cfg.env, cfg.seeds, 10, cfg.eval_seed, record=True)
+    others = analysis.others_prediction(record, learner.ctx.n_agents)
+    ratio = [mean_ci95(g["ratio"].tolist()) for _, g in others.groupby("k")]
+    assert all(hi < 1 for _, _, hi in ratio)
+    assert (f"(error ratios {min(m for m, _, _ in ratio):.2f} to {max(m for m, _, _ in ratio):.2f}, every interval below 1), so "
+            "\"agents roughly predict the others' future\" is *reproduced*") in text
+    per_seed = others.groupby("seed")[["early", "late", "early_standstill", "late_standstill"]].mean()
+    dm, dl, dh = mean_ci95((per_seed["early"] - per_seed["late"]).tolist())
+    assert dl > 0 and (per_seed["early"] - per_seed["late"]).mean() > (per_seed["early_standstill"] - per_seed["late_standstill"]).mean()
+    assert (f"from {per_seed['early'].mean():.3f} over the first 10 steps to {per_seed['late'].mean():.3f} over the last 10, a fall of "
+            f"{dm:+.3f} [{dl:.3f}, {dh:.3f}] (an interval above zero: *reproduced*), more than the agents' own motion falls over the "
+            f"same steps (standing still's error {per_seed['early_standstill'].mean():.3f} and {per_seed['late_standstill'].mean():.3f})") in text
     steps = analysis.steps_table(acc, att)
     assert f"weights that span {steps['attention'].min():.3f} to {steps['attention'].max():.3f}" in text
     repro = " ".join((BOOK / "reproduction.md").read_text().split())
