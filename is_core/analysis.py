@@ -210,6 +210,37 @@ def attention_over_time(record: dict) -> pd.DataFrame:
     return pd.DataFrame({"seed": seed.ravel(), "t": t.ravel(), "k": k.ravel(), "weight": alpha.numpy().ravel()})
 
 
+def message_plan_shift(learner, env_id: str, seeds: Sequence[int], episodes: int, eval_seed: int,
+                       deliver: Callable | None = None) -> pd.DataFrame:
+    """Fig. 5's "plans that change when messages arrive", measured on predator-prey: the evaluation episodes played
+    as usual, and at every step IS's imagined trajectory rolled out a second time with the received messages
+    ``m^{t-1}`` replaced by zeros (same observation, same action, the policy's imagined actions read the messages).
+    Per seed and imagined step ``k = 1..H-1``, over every agent and step ``t >= 1`` (at ``t = 0`` nothing has been
+    received): ``shift``, the mean distance between the agent's own imagined position with and without the
+    messages, and ``reach``, the mean distance from its true position to its imagined one (how far the plan goes).
+    ``deliver`` is :func:`is_core.train.evaluate`'s (say :func:`zeroed`: nothing is received, and nothing shifts)."""
+    scheme = learner.agents.scheme
+
+    def send(obs, act, received, *, training):
+        message, extras = learner.agents.send(obs, act, received, training=training)
+        silent = scheme.itgm.rollout(obs, act, torch.zeros_like(received), learner.agents.policy)
+        return message, {**extras, "trajectory_without_messages": silent}
+
+    from .train import evaluate
+
+    record = evaluate(learner, env_id, seeds, episodes, eval_seed, record=True, send=send, deliver=deliver)
+    n = learner.ctx.n_agents
+
+    def own(traj):  # [T, S, N, E, H, O+A] -> agent i's imagined own position [T, S, N, E, H, 2]
+        return torch.diagonal(traj[..., :2 * n].unflatten(-1, (n, 2)), dim1=2, dim2=5).permute(0, 1, 5, 2, 3, 4)
+
+    told, silent = own(torch.as_tensor(record["trajectory"]))[1:], own(torch.as_tensor(record["trajectory_without_messages"]))[1:]
+    shift = (told - silent).norm(dim=-1).mean(dim=(0, 2, 3))         # [S, H]
+    reach = (told - told[..., :1, :]).norm(dim=-1).mean(dim=(0, 2, 3))
+    return pd.DataFrame([{"seed": s, "k": k, "shift": float(shift[s, k]), "reach": float(reach[s, k])}
+                         for s in range(shift.shape[0]) for k in range(1, shift.shape[1])])
+
+
 def others_prediction(record: dict, n_agents: int, window: int = 10) -> pd.DataFrame:
     """Fig. 5's "each agent roughly predicts other agents' future actions" and "the mismatch will gradually decrease as
     the episode progresses", measured on predator-prey: per seed and imagined step ``k = 1..H-1``, the mean distance

@@ -275,3 +275,16 @@ def test_others_prediction_scores_the_imagined_positions_of_the_other_agents_onl
     assert df["standstill"].tolist() == pytest.approx([0.05, 0.10])
     assert df["ratio"].tolist() == pytest.approx([3.0, 1.5])
     assert df.loc[1, "early"] == pytest.approx(0.15) and df.loc[1, "late_standstill"] == pytest.approx(0.05)
+
+
+def test_message_plan_shift_is_zero_when_nothing_is_received_and_positive_when_messages_flow(tmp_path):
+    from is_core.train import load_learner
+
+    run, cfg = _tiny_run(tmp_path, "PP-N3-v0")
+    learner, cfg = load_learner(tmp_path / run)
+    told = an.message_plan_shift(learner, cfg.env, cfg.seeds, 2, cfg.eval_seed)
+    h = cfg.horizon
+    assert list(told.columns) == ["seed", "k", "shift", "reach"] and len(told) == len(cfg.seeds) * (h - 1)
+    assert (told["reach"] > 0).all() and (told["shift"] >= 0).all() and told["shift"].max() > 0
+    silent = an.message_plan_shift(learner, cfg.env, cfg.seeds, 2, cfg.eval_seed, deliver=an.zeroed)
+    assert (silent["shift"] == 0).all() and (silent["reach"] > 0).all()

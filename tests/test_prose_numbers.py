@@ -1270,8 +1270,9 @@ def test_the_intro_pages_summary_counts_the_verdicts_as_the_reproduction_noteboo
         ("CN-N3-v0", "Comm-OA minus MADDPG"), ("PP-N3-v0", "ATOC minus MADDPG"), ("PP-N3-v0", "IS minus MADDPG"),
         ("TJ-N3-v0", "IS (H=3) minus MADDPG"), ("TJ-N4-v0", "Comm-OA minus MADDPG")]
     text = " ".join((BOOK / "intro.md").read_text().split())
-    assert ("Of the paper's 22 claims in that page's numbering, one is *reproduced*: with partial observation the current and the "
-            "next imagined steps get the most attention (claim 20, narrowly); one is *not reproduced*") in text
+    assert ("Of the paper's 22 claims in that page's numbering, two are *reproduced*: with partial observation the current and the "
+            "next imagined steps get the most attention (claim 20, narrowly), and the imagined trajectories predict") in text
+    assert "(claim 12, judged by measurement on the Fig. 5 page); one is *not reproduced*" in text  # its test: the fig5 one
     assert "and the other 18 are *inconclusive*. Of the 72 comparisons those 18 are made of, 5 are *reproduced*" in text
     assert "and none is contradicted: the other 67 have 95% intervals that contain zero" in text
 
@@ -1314,8 +1315,18 @@ def test_the_fig5_page_judges_claims_12_and_13_on_the_run_it_draws():
             f"same steps (standing still's error {per_seed['early_standstill'].mean():.3f} and {per_seed['late_standstill'].mean():.3f})") in text
     steps = analysis.steps_table(acc, att)
     assert f"weights that span {steps['attention'].min():.3f} to {steps['attention'].max():.3f}" in text
+    # and its third: the received messages move the plans
+    plan = analysis.message_plan_shift(learner, cfg.env, cfg.seeds, 10, cfg.eval_seed)
+    ps = plan.groupby("seed")[["shift", "reach"]].mean()
+    (sm, sl, sh), (rm, rl, rh) = mean_ci95(ps["shift"].tolist()), mean_ci95((ps["shift"] / ps["reach"]).tolist())
+    by_k = plan.groupby("k")["shift"].mean()
+    assert sl > 0 and by_k[1] == 0 and by_k.is_monotonic_increasing and 0.5 < by_k.iloc[-1] / 0.125 < 0.75  # "about two thirds"
+    assert (f"an agent's own imagined positions move by {sm:.3f} [{sl:.3f}, {sh:.3f}] on average, {rm:.1%} [{rl:.1%}, {rh:.1%}] of how "
+            f"far its plan goes (nothing at the first imagined step, whose action is the one taken; {by_k.iloc[-1]:.3f} at the farthest") in text
+    assert "So claim 12 is *reproduced* in these three measurable readings" in text
     repro = " ".join((BOOK / "reproduction.md").read_text().split())
     assert "claim 13 (attention highest at the imagined step that reaches a prey) is *inconclusive* there" in repro
+    assert "and claim 12 *reproduced* in its three measurable readings" in repro
 
 
 def test_the_fig6_pages_third_figure_draws_each_scheme_at_its_longest_stored_run():
