@@ -249,8 +249,8 @@ def others_prediction(record: dict, n_agents: int, window: int = 10) -> pd.DataF
     errors over the first and the last ``window`` times ``t`` whose ``t + k`` is in the episode (``early``, ``late``,
     ``early_standstill``, ``late_standstill``: whether the agents simply move less late in the episode).
 
-    ``record`` from :func:`is_core.train.evaluate` with ``record=True`` on a predator-prey task (observations begin
-    with the absolute positions of all predators)."""
+    ``record`` from :func:`is_core.train.evaluate` with ``record=True`` on a fully observable predator-prey task
+    (observations begin with the absolute positions of all predators; the true ones are read from agent 0's)."""
     obs = torch.as_tensor(record["obs"])                              # [T+1, S, E, N, O]
     traj = torch.as_tensor(record["trajectory"])                      # [T, S, N, E, H, O+A]
     t_len, s, h = traj.shape[0], traj.shape[1], traj.shape[4]
