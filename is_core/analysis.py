@@ -210,6 +210,13 @@ def attention_over_time(record: dict) -> pd.DataFrame:
     return pd.DataFrame({"seed": seed.ravel(), "t": t.ravel(), "k": k.ravel(), "weight": alpha.numpy().ravel()})
 
 
+def own_imagined_positions(trajectory: torch.Tensor, n_agents: int) -> torch.Tensor:
+    """Predator-prey: agent ``i``'s imagined position of itself, from IS's ``trajectory[T, S, N, E, H, O+A]`` (each
+    imagined observation begins with the absolute positions of all predators): ``[T, S, N, E, H, 2]``."""
+    n = n_agents
+    return torch.diagonal(trajectory[..., :2 * n].unflatten(-1, (n, 2)), dim1=2, dim2=5).permute(0, 1, 5, 2, 3, 4)
+
+
 def message_plan_shift(learner, env_id: str, seeds: Sequence[int], episodes: int, eval_seed: int,
                        deliver: Callable | None = None) -> pd.DataFrame:
     """Fig. 5's "plans that change when messages arrive", measured on predator-prey: the evaluation episodes played
@@ -230,11 +237,7 @@ def message_plan_shift(learner, env_id: str, seeds: Sequence[int], episodes: int
 
     record = evaluate(learner, env_id, seeds, episodes, eval_seed, record=True, send=send, deliver=deliver)
     n = learner.ctx.n_agents
-
-    def own(traj):  # [T, S, N, E, H, O+A] -> agent i's imagined own position [T, S, N, E, H, 2]
-        return torch.diagonal(traj[..., :2 * n].unflatten(-1, (n, 2)), dim1=2, dim2=5).permute(0, 1, 5, 2, 3, 4)
-
-    told, silent = own(torch.as_tensor(record["trajectory"]))[1:], own(torch.as_tensor(record["trajectory_without_messages"]))[1:]
+    told, silent = (own_imagined_positions(torch.as_tensor(record[key]), n)[1:] for key in ("trajectory", "trajectory_without_messages"))
     shift = (told - silent).norm(dim=-1).mean(dim=(0, 2, 3))         # [S, H]
     reach = (told - told[..., :1, :]).norm(dim=-1).mean(dim=(0, 2, 3))
     return pd.DataFrame([{"seed": s, "k": k, "shift": float(shift[s, k]), "reach": float(reach[s, k])}
@@ -295,8 +298,7 @@ def prey_attention(record: dict, env_id: str) -> pd.DataFrame:
     traj = torch.as_tensor(record["trajectory"])                     # [T, S, N, E, H, O+A]
     alpha = torch.as_tensor(record["attention"])                     # [T, S, N, E, H]
     h = traj.shape[4]
-    own = torch.diagonal(traj[..., :2 * n].unflatten(-1, (n, 2)), dim1=2, dim2=5)  # [T, S, E, H, 2, N]
-    own = own.permute(0, 1, 5, 2, 3, 4)                              # [T, S, N, E, H, 2]: agent i's own imagined position
+    own = own_imagined_positions(traj, n)                            # [T, S, N, E, H, 2]
     prey = obs[..., 2 * n:].unflatten(-1, (-1, 2))                   # [T, S, N, E, P, 2]
     alive = prey.abs().sum(-1) > 0
     dist = (own.unsqueeze(-2) - prey.unsqueeze(-3)).norm(dim=-1)     # [T, S, N, E, H, P]
