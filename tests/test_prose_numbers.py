@@ -55,9 +55,9 @@ FOLDER_SCHEME = {"MADDPG": "maddpg", "DIAL": "dial", "TarMAC": "tarmac", "Comm-O
 PP_N3_200K = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
 #: per setting, the schemes stored at 200,000 steps where the others stopped at 100,000
 AT_200K = {"PP-N2-v0": PP_N2_200K, "PP-N3-v0": PP_N3_200K}
-#: and Fig. 6's MADDPG-p, stored at 200,000 steps on PP N=2 (trained from the start; its first 100,000 steps repeat
-#: the stored 100,000-step run bit for bit)
-FIG6_200K = {"PP-N2-v0": ("MADDPG-p",)}
+#: and Fig. 6's MADDPG-p, stored at 200,000 steps on PP N=2 and N=3 (trained from the start; its first 100,000 steps
+#: repeat the stored 100,000-step run bit for bit)
+FIG6_200K = {"PP-N2-v0": ("MADDPG-p",), "PP-N3-v0": ("MADDPG-p",)}
 
 
 def runs_200k(env: str) -> dict[str, str]:
@@ -206,8 +206,9 @@ QUOTED: dict[str, list[tuple]] = {
                                                           ("diff@", e, "MADDPG-p", "MADDPG", 50_000))]
         + [("diff", e, a, b) for e in ("PP-N2-v0", "PP-N3-v0") for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"),
                                                                           ("IS", "MADDPG"))]
-    ) + [("final@", "PP-N2-v0", lab, 200_000) for lab in ("MADDPG", "MADDPG-p", "IS")]
-      + [("diff@", "PP-N2-v0", a, b, 200_000) for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"), ("IS", "MADDPG"))],
+    ) + [("final@", e, lab, 200_000) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
+      + [("diff@", e, a, b, 200_000) for e in ("PP-N2-v0", "PP-N3-v0")
+         for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"), ("IS", "MADDPG"))],
 }
 
 
@@ -1219,11 +1220,11 @@ def test_the_reproduction_pages_opening_names_every_run_stored_at_200k(short_run
     list being rewritten fails here."""
     ends = short_runs.groupby(["run", "env", "label"])["step"].max().reset_index()
     at200 = {(r.env, r.label) for r in ends[ends["step"] == 200_000].itertuples()}
-    assert at200 == ({("PP-N2-v0", lab) for lab in SIX} | {("PP-N3-v0", lab) for lab in SIX} | {("PP-N2-v0", "MADDPG-p")}
+    assert at200 == ({("PP-N2-v0", lab) for lab in SIX} | {("PP-N3-v0", lab) for lab in SIX} | {("PP-N2-v0", "MADDPG-p"), ("PP-N3-v0", "MADDPG-p")}
                      | {("PP-N4-v0", lab) for lab in PP_N4_200K} | {("PP-N3-PO-v0", lab) for lab in ("MADDPG", "IS")})
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     assert ("at 200,000 steps (`short-200k`, trained from the start) all six schemes of PP $N=2$ and of PP $N=3$, Fig. 6's MADDPG-p "
-            "on PP $N=2$, MADDPG and IS on PP $N=4$ and Table 1's IS and MADDPG partially observable") in text
+            "on PP $N=2$ and on PP $N=3$, MADDPG and IS on PP $N=4$ and Table 1's IS and MADDPG partially observable") in text
 
 
 def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
@@ -1231,7 +1232,8 @@ def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
     reading (the claim 7 and claim 6 comparisons it names need hundreds of seeds, far past any budget here)."""
     n = {(env, a, b): report.seeds_to_decide(*report.final_pair(short_runs, env, a, b)[:2])
          for env, pairs in {"PP-N3-v0": [("IS", x) for x in ("TarMAC", "DIAL", "Comm-OA", "ATOC")]
-                            + [(x, "MADDPG") for x in ("TarMAC", "DIAL", "Comm-OA", "ATOC", "IS")],
+                            + [(x, "MADDPG") for x in ("TarMAC", "DIAL", "Comm-OA", "ATOC", "IS")]
+                            + [("IS", "MADDPG-p")],
                             "PP-N2-v0": [("IS", x) for x in ("MADDPG-p", "ATOC", "DIAL", "TarMAC", "Comm-OA", "MADDPG")]}.items()
          for a, b in pairs}
     assert {report.final_pair(short_runs, env, a, b)[2] for env, a, b in n} == {200_000}
@@ -1240,7 +1242,8 @@ def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
     assert (f"on PP $N=3$ at 200,000 steps, for IS minus TarMAC {p3('IS', 'TarMAC')}, minus DIAL {p3('IS', 'DIAL')}, minus Comm-OA "
             f"{p3('IS', 'Comm-OA')} and minus ATOC {p3('IS', 'ATOC')} (claim 7), and for TarMAC, DIAL and Comm-OA minus MADDPG "
             f"{p3('TarMAC', 'MADDPG')}, {p3('DIAL', 'MADDPG')} and {p3('Comm-OA', 'MADDPG')} (claims 3, 2 and 1's part there; ATOC and "
-            f"IS minus MADDPG, whose intervals exclude zero with 5, give {p3('ATOC', 'MADDPG')} and {p3('IS', 'MADDPG')}); on PP $N=2$ at "
+            f"IS minus MADDPG, whose intervals exclude zero with 5, give {p3('ATOC', 'MADDPG')} and {p3('IS', 'MADDPG')}), and for IS minus MADDPG-p "
+            f"{p3('IS', 'MADDPG-p')} (claim 22); on PP $N=2$ at "
             f"200,000 steps, for IS minus MADDPG-p {p2('IS', 'MADDPG-p')} (claim 21, on the side opposite the paper's), minus ATOC "
             f"{p2('IS', 'ATOC')}, minus DIAL {p2('IS', 'DIAL')}, minus TarMAC {p2('IS', 'TarMAC')}, minus Comm-OA {p2('IS', 'Comm-OA')} "
             f"and minus MADDPG {p2('IS', 'MADDPG')}.") in text
@@ -1331,8 +1334,7 @@ def test_the_fig5_page_judges_claims_12_and_13_on_the_run_it_draws():
 
 def test_the_fig6_pages_third_figure_draws_each_scheme_at_its_longest_stored_run():
     """fig6.md's sentence on the third figure: the book profile's fig6 notebook reads each scheme from its longest
-    stored run up to short-200k, which gives PP N=2's three schemes at 200,000 steps and PP N=3's MADDPG and IS at
-    200,000, MADDPG-p at 100,000."""
+    stored run up to short-200k, which gives all three schemes of both settings at 200,000 steps."""
     from is_core.book import PROFILES
     from is_core.sweep import stored_at_longest
 
@@ -1340,11 +1342,11 @@ def test_the_fig6_pages_third_figure_draws_each_scheme_at_its_longest_stored_run
     profiles = list(dict.fromkeys(x for x in (p["profile"], p["longer_profile"], *p["between_profiles"], p["longest_profile"]) if x))
     longest, _, _ = stored_at_longest(p["longest_experiments"], profiles, BOOK / "results", schemes=p["schemes"])
     ends = longest.groupby(["env", "label"])["step"].max().to_dict()
-    assert ends == {("PP-N2-v0", "MADDPG"): 200_000, ("PP-N2-v0", "MADDPG-p"): 200_000, ("PP-N2-v0", "IS"): 200_000,
-                    ("PP-N3-v0", "MADDPG"): 200_000, ("PP-N3-v0", "MADDPG-p"): 100_000, ("PP-N3-v0", "IS"): 200_000}
+    assert ends == {(e, lab): 200_000 for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")}
+    assert p["longer_profile"] == "short-100k"  # the second figure stays at 100,000 steps, so the book shows both
     text = " ".join((BOOK / "experiments" / "fig6.md").read_text().split())
-    assert ("up to `short-200k`, so on PP $N=2$ all three at 200,000 steps, and on PP $N=3$ MADDPG and IS at 200,000 and "
-            "MADDPG-p at 100,000)") in text
+    assert "up to `short-200k`, so all three schemes of both panels at 200,000 steps)" in text
+    assert "the third figure draws both panels there, while the second stays at 100,000 steps (`longer_profile` `short-100k`)" in text
 
 
 def test_the_fig6_pages_quote_pp_n2s_200k_maddpg_p_run(short_runs):
@@ -1373,6 +1375,43 @@ def test_the_fig6_pages_quote_pp_n2s_200k_maddpg_p_run(short_runs):
     assert (f"The 200,000-step PP $N=2$ run logged {m['wall_time_s']:,.0f} s of training wall time and {m['cpu_time_s']:,.0f} s of CPU time, "
             f"beside other training jobs and test runs, against the dry run's 0.97 h from the start ({m['wall_time_s'] / 3600 / 0.97:.2f}x and "
             f"{m['cpu_time_s'] / 3600 / 0.97:.2f}x;") in fig6
+    # its first 100,000 steps are the stored 100,000-step run's, every logged number
+    old = load_metrics(BOOK / "results" / run.replace("200000steps", "100000steps"))
+    new = load_metrics(BOOK / "results" / run)
+    cols = [c for c in old.columns if c not in ("env_steps_per_s", "wall_time_s", "cpu_time_s")]  # the clocks differ
+    pd.testing.assert_frame_equal(new[new["step"] <= 100_000][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
+
+
+def test_the_fig6_pages_quote_pp_n3s_200k_maddpg_p_run(short_runs):
+    """fig6.md and the reproduction page at 200,000 steps on PP N=3: MADDPG-p's seeds the widest spread of the seven
+    schemes, the three of Fig. 6 still rising, IS minus MADDPG-p above zero in its point estimate only (claim 22
+    inconclusive), MADDPG-p's lead over MADDPG no longer above zero while IS's is; the run's seeds and logged cost."""
+    from is_core.runs import load_metrics
+
+    env, run = "PP-N3-v0", "PP-N3-v0__maddpg_p-H5__200000steps__seeds0-1-2-3-4__short"
+    spread = {lab: report.final_per_seed(short_runs, env, lab).std(ddof=1) for lab in SIX + ("MADDPG-p",)}
+    assert max(spread, key=spread.get) == "MADDPG-p"
+    assert {report.final_pair(short_runs, env, "MADDPG-p", b)[2] for b in SIX} == {200_000}
+    trend = report.trend_table(short_runs, envs=[env], schemes=["MADDPG", "MADDPG-p", "IS"])
+    assert (trend["steps"] == 200_000).all() and (trend["trend"] == "rising").all()
+    fig6 = " ".join((BOOK / "experiments" / "fig6.md").read_text().split())
+    x = report.final_per_seed(short_runs, env, "MADDPG-p")
+    seeds = ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}"
+    assert f"MADDPG-p at {report.quote(x)} ({seeds}: the widest spread of the seven schemes there)" in fig6
+    assert f"all three still rising (gains over the second half of the run {', '.join(trend['gain'].iloc[:2])} and {trend['gain'].iloc[2]})" in fig6
+    ci = {pair: report.difference_ci(*report.final_pair(short_runs, env, *pair)[:2]) for pair in
+          (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"), ("IS", "MADDPG"))}
+    assert ci["IS", "MADDPG-p"][0] > 0 and all(lo < 0 < hi for _, lo, hi in (ci["IS", "MADDPG-p"], ci["MADDPG-p", "MADDPG"]))
+    assert ci["IS", "MADDPG"][1] > 0
+    assert "so claim 22 stays *inconclusive* at twice the budget, its point estimate on the paper's side" in fig6
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert f"MADDPG-p ends at {report.quote(x)} ({seeds}) and IS at {report.quote(report.final_per_seed(short_runs, env, 'IS'))}" in repro
+    assert "so claim 22 stays *inconclusive* at twice the budget, its point estimate on the paper's side" in repro
+    assert "Claims 21 and 22 are judged at 200,000 steps." in repro
+    m = load_metrics(BOOK / "results" / run).groupby("step")[["wall_time_s", "cpu_time_s"]].max().loc[200_000]
+    assert (f"The 200,000-step PP $N=3$ run logged {m['wall_time_s']:,.0f} s of training wall time and {m['cpu_time_s']:,.0f} s of CPU "
+            f"time, beside PP $N=4$'s DIAL run and test runs, against the dry run's 1.77 h from the start "
+            f"({m['wall_time_s'] / 3600 / 1.77:.2f}x and {m['cpu_time_s'] / 3600 / 1.77:.2f}x;") in fig6
     # its first 100,000 steps are the stored 100,000-step run's, every logged number
     old = load_metrics(BOOK / "results" / run.replace("200000steps", "100000steps"))
     new = load_metrics(BOOK / "results" / run)
