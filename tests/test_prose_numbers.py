@@ -1382,6 +1382,24 @@ def test_the_fig6_pages_quote_pp_n2s_200k_maddpg_p_run(short_runs):
     pd.testing.assert_frame_equal(new[new["step"] <= 100_000][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
 
 
+def test_the_fig6_pages_table_at_100k_and_200k_is_the_stored_runs(short_runs):
+    """fig6.md's table of final performance at 100,000 and 200,000 steps: each row, in order, from the stored runs'
+    evaluations up to its budget (report.final_per_seed, report.final_pair at that budget)."""
+    text = (BOOK / "experiments" / "fig6.md").read_text()
+    rows = []
+    for steps in (100_000, 200_000):
+        upto = report.one_run_per_seed(short_runs)
+        upto = upto[upto["step"] <= steps]
+        for env, name in (("PP-N2-v0", "PP $N=2$"), ("PP-N3-v0", "PP $N=3$")):
+            cells = [report.quote(report.final_per_seed(upto, env, lab)) for lab in ("MADDPG", "MADDPG-p", "IS")]
+            for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"), ("IS", "MADDPG")):
+                x, y, reached = report.final_pair(upto, env, a, b)
+                assert reached == steps
+                cells.append(report.quote_difference(x, y))
+            rows.append(f"| {name} | {steps:,} | " + " | ".join(cells) + " |")
+    assert "\n".join(rows) in text
+
+
 def test_the_fig6_pages_quote_pp_n3s_200k_maddpg_p_run(short_runs):
     """fig6.md and the reproduction page at 200,000 steps on PP N=3: MADDPG-p's seeds the widest spread of the seven
     schemes, the three of Fig. 6 still rising, IS minus MADDPG-p above zero in its point estimate only (claim 22
