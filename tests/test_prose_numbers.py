@@ -29,6 +29,25 @@ PP_N4_200K = ("MADDPG", "IS")
 #: and those stored at 300,000 steps too, continued from their 200,000-step runs' checkpoints (quoted at 300,000 steps
 #: as well; a quantity quoted at 200,000 steps is read from their first 200,000 steps, the 200,000-step runs' own)
 PP_N4_300K = ("MADDPG", "IS")
+#: and those trained from the start to 300,000 steps (short-300k), whose first 100,000 steps repeat the stored
+#: 100,000-step runs bit for bit: quoted at 300,000 and 200,000 steps too, and at 100,000 where the page reads the six
+PP_N4_300K_FROM_START = ("DIAL",)
+#: every scheme stored past 100,000 steps on PP N=4
+PP_N4_PAST_100K = tuple(lab for lab in SIX if lab in PP_N4_300K + PP_N4_300K_FROM_START)
+
+
+def pp_n4_at_100k(quantities: list[tuple]) -> list[tuple]:
+    """A page's PP N=4 quantities read at 100,000 steps where a scheme of :data:`PP_N4_300K_FROM_START` is in them:
+    its final performance, or a difference with it on either side, becomes the same quantity from the evaluations up
+    to 100,000 steps (the budget all six reached), as it stood before its 300,000-step run was stored."""
+    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] == "PP-N4-v0"
+            and any(lab in PP_N4_300K_FROM_START for lab in q[2:]) else q for q in quantities]
+
+
+#: the PP N=4 quantities at 200,000 and 300,000 steps of the schemes trained there from the start
+PP_N4_FROM_START_QUOTES = ([("final@", "PP-N4-v0", lab, s) for lab in PP_N4_300K_FROM_START for s in (200_000, 300_000)]
+                           + [("diff@", "PP-N4-v0", a, b, s) for lab in PP_N4_300K_FROM_START for s in (200_000, 300_000)
+                              for a, b in ((lab, "MADDPG"), ("IS", lab))])
 #: PP N=4's IS: the stored 100,000-step run, and the 200,000-step run merged from two seed shards that replaced it
 #: (its first 100,000 steps a replicate of the stored run; the pages quote both)
 PP_N4_IS_100K = "PP-N4-v0__is-H5__100000steps__seeds0-1-2-3-4__short"
@@ -106,7 +125,7 @@ TJ_N4_100K = SIX
 #: ("diff@", env, a, b, steps) the same as "final" and "diff" from the evaluations up to ``steps`` only (a run
 #: continued to a longer budget, quoted also at the budget the others reached)
 QUOTED: dict[str, list[tuple]] = {
-    "reproduction.md": at_100k(
+    "reproduction.md": pp_n4_at_100k(at_100k(
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX]
         + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
         + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
@@ -157,9 +176,10 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000),
            ("diff", "PP-N4-v0", "IS", "IS (H=7)")] + [("diff@", "PP-N4-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
-    ) + [("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)]
-      + [("final", "PP-N2-v0", "MADDPG-p")] + [("diff", "PP-N2-v0", a, b) for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"))],
-    "experiments/fig3.md": ([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
+    )) + [("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)]
+      + [q for e in FIG6_200K for q in (("final", e, "MADDPG-p"), ("diff", e, "IS", "MADDPG-p"), ("diff", e, "MADDPG-p", "MADDPG"))]
+      + PP_N4_FROM_START_QUOTES,
+    "experiments/fig3.md": pp_n4_at_100k([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
                             + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
                             + [("final@", "CN-N3-v0", lab, 50_000) for lab in CN_N3_100K]
@@ -174,7 +194,7 @@ QUOTED: dict[str, list[tuple]] = {
                             + [("diff", "TJ-N3-v0", a, b) for a, b in (("DIAL", "MADDPG"), ("TarMAC", "MADDPG"), ("ATOC", "MADDPG"), ("IS", "DIAL"), ("IS", "TarMAC"), ("IS", "Comm-OA"), ("IS", "ATOC"))]
                             + [("diff@", "TJ-N3-v0", "IS", "MADDPG", 50_000)]
                             + [("diff", "CN-N3-v0", a, "MADDPG") for a in ("DIAL", "TarMAC", "ATOC")]
-                            + [("diff@", "CN-N3-v0", a, "MADDPG", 50_000) for a in ("DIAL", "ATOC", "IS")]),
+                            + [("diff@", "CN-N3-v0", a, "MADDPG", 50_000) for a in ("DIAL", "ATOC", "IS")]) + PP_N4_FROM_START_QUOTES,
     "experiments/fig4.md": (
         [("final", "TJ-N3-v0", lab) for lab in ("MADDPG", "IS (H=3)", "IS", "IS (H=7)")]
         + [("final@", "TJ-N3-v0", lab, 50_000) for lab in ("MADDPG", "IS", "IS (H=3)", "IS (H=7)")]
@@ -451,7 +471,7 @@ def test_the_pp_n4_bullet_names_every_evaluation_above_random_actions(short_runs
     random = reference_returns("PP-N4-v0")["random"]
     longest = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])  # a seed's longest run only
     ends = longest[longest["label"].isin(SIX)].groupby("label")["step"].max()
-    assert set(ends.items()) == {(lab, 300_000 if lab in PP_N4_300K else 200_000 if lab in PP_N4_200K else 100_000) for lab in PP_N4_100K}
+    assert set(ends.items()) == {(lab, 300_000 if lab in PP_N4_PAST_100K else 200_000 if lab in PP_N4_200K else 100_000) for lab in PP_N4_100K}
     d = longest[longest["step"] <= 100_000]  # this bullet: the panel up to the 100,000 steps all six reached
     means = d.groupby(["label", "step"])["eval_return"].mean()
     above = means[means > random]
@@ -829,23 +849,26 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
     pp4 = t[t["setting"] == "PP-N4-v0"].set_index("scheme")
-    assert pp4.index[pp4["trend"] == "rising"].tolist() == list(PP_N4_200K) and (pp4.loc[list(PP_N4_200K), "steps"] >= 200_000).all()
-    assert (pp4.drop(index=list(PP_N4_200K))["steps"] == 100_000).all()
-    assert (pp4.loc["MADDPG", "steps"], pp4.loc["IS", "steps"]) == (300_000, 300_000)
+    assert pp4.index[pp4["trend"] == "rising"].tolist() == list(PP_N4_PAST_100K)
+    assert (pp4.drop(index=list(PP_N4_PAST_100K))["steps"] == 100_000).all()
+    assert (pp4.loc[list(PP_N4_PAST_100K), "steps"] == 300_000).all()
     at200 = trend_table(short_runs[short_runs["run"].isin([PP_N4_MADDPG_200K, PP_N4_IS_200K])], envs=["PP-N4-v0"]).set_index("scheme")
-    assert (f"MADDPG and IS are rising by this rule, read at 300,000 steps, the two schemes stored past "
-            f"100,000 steps there: MADDPG {pp4.loc['MADDPG', 'gain']} and IS {pp4.loc['IS', 'gain']} over their second half "
-            f"({at200.loc['MADDPG', 'gain']} and {at200.loc['IS', 'gain']} over the second halves of their 200,000-step runs)") in bullet
+    assert PP_N4_PAST_100K == ("MADDPG", "DIAL", "IS")
+    assert (f"MADDPG, DIAL and IS are rising by this rule, read at 300,000 steps, the three schemes stored past "
+            f"100,000 steps there: MADDPG {pp4.loc['MADDPG', 'gain']}, DIAL {pp4.loc['DIAL', 'gain']} and IS {pp4.loc['IS', 'gain']} "
+            f"over their second half (MADDPG and IS {at200.loc['MADDPG', 'gain']} and {at200.loc['IS', 'gain']} over the second halves "
+            f"of their 200,000-step runs)") in bullet
     stored = short_runs[short_runs["run"].isin([PP_N4_IS_100K, PP_N4_MADDPG_100K])]
     replicate = trend_table(stored, envs=["PP-N4-v0"]).set_index("scheme")
     assert (f"(their stored 100,000-step replicates rose MADDPG {replicate.loc['MADDPG', 'gain']} and IS "
             f"{replicate.loc['IS', 'gain']} over their second half)") in bullet
-    d4 = report.one_run_per_seed(short_runs[(short_runs["env"] == "PP-N4-v0") & short_runs["label"].isin(PP_N4_200K)])
+    d4 = report.one_run_per_seed(short_runs[(short_runs["env"] == "PP-N4-v0") & short_runs["label"].isin(PP_N4_PAST_100K)])
     took_off = {lab: sorted(first_past_30(g.pivot(index="step", columns="seed", values="eval_return")).values())
                 for lab, g in d4.groupby("label")}
     assert all(len(v) == 5 for v in took_off.values())
-    assert (f"every seed of IS having taken off between {took_off['IS'][0]:,} and {took_off['IS'][-1]:,} steps and MADDPG's between "
-            f"{took_off['MADDPG'][0]:,} and {took_off['MADDPG'][-1]:,}") in bullet
+    assert (f"every seed of IS having taken off between {took_off['IS'][0]:,} and {took_off['IS'][-1]:,} steps, MADDPG's between "
+            f"{took_off['MADDPG'][0]:,} and {took_off['MADDPG'][-1]:,} and DIAL's between {took_off['DIAL'][0]:,} and "
+            f"{took_off['DIAL'][-1]:,}") in bullet
     assert pp4.loc["ATOC", "steps"] == 100_000 and f"ATOC gained {pp4.loc['ATOC', 'gain']} over its second half" in bullet
     # the CN N=3 bullet: MADDPG hardly moved after 50,000 steps, the four communication baselines kept rising
     cn = t[t["setting"] == "CN-N3-v0"].set_index("scheme")
@@ -1694,7 +1717,7 @@ def test_the_pp_n4_bullet_quotes_is_at_200k_as_its_merged_run_gives_it(short_run
     d = d[d["step"] <= 200_000]
     g = d[d["label"] == "IS"]
     assert g["step"].max() == 200_000
-    assert (d[~d["label"].isin(PP_N4_200K)].groupby("label")["step"].max() <= 100_000).all()
+    assert (d[~d["label"].isin(PP_N4_200K + PP_N4_300K_FROM_START)].groupby("label")["step"].max() <= 100_000).all()
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     finals = report.final_by_seed(d, "PP-N4-v0", "IS")
     ref = reference_returns("PP-N4-v0")
@@ -1863,6 +1886,59 @@ def test_the_pp_n4_bullets_quote_is_at_300k_as_its_merged_run_gives_it(short_run
     assert all(1.0 <= j / (w[300_000] - w[200_000]) <= 1.025 for j, w in zip(jobs, walls))
     rerun = " ".join((BOOK / "rerun.md").read_text().split())
     assert f"merged again, the first merged run continued so: {jobs[0]:,} s and {jobs[1]:,} s against the dry run's 0.99 h and 0.66 h" in rerun
+
+
+def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
+    """reproduction.md's "At 300,000 steps (MADDPG, DIAL and IS)" bullet, its verdicts and fig3.md: PP N=4's DIAL read from
+    its 300,000-step run (trained from the start; its first 100,000 steps repeat the stored 100,000-step run's every logged
+    number, all five seeds): each seed's final performance, the share of the span, the 250,000-step reading, each seed's
+    first evaluation past 30 and last below it, the critics' mean Q; DIAL minus MADDPG containing zero and reaching past
+    the equivalence margin on the side of a gain (claim 5's DIAL part inconclusive at 300,000 steps), IS minus DIAL
+    containing zero (claim 8's DIAL part), both judged at 300,000 steps by the verdict table."""
+    from is_core.experiments import load_results, table1_weights
+    from is_core.runs import load_metrics
+    from is_core.train import reference_returns
+
+    run = "PP-N4-v0__dial__300000steps__seeds0-1-2-3-4__short"
+    old = load_metrics(BOOK / "results" / run.replace("300000steps", "100000steps"))
+    new = load_metrics(BOOK / "results" / run)
+    cols = [c for c in old.columns if c not in ("env_steps_per_s", "wall_time_s", "cpu_time_s")]  # the clocks differ
+    pd.testing.assert_frame_equal(new[new["step"] <= 100_000][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    g = d[d["label"] == "DIAL"]
+    assert set(g["run"]) == {run} and g["step"].max() == 300_000
+    ref = reference_returns("PP-N4-v0")
+    x = report.final_per_seed(d, "PP-N4-v0", "DIAL")
+    share = (x.mean() - ref["random"]) / (ref["heuristic"] - ref["random"])
+    assert x.min() > 10 * ref["random"]
+    curves = g.pivot(index="step", columns="seed", values="eval_return")
+    first = first_past_30(curves)
+    last_below = [int(c[c < 30].index.max()) for _, c in curves.items()]
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    finals = ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}"
+    at250 = report.quote(report.final_per_seed(d[d["step"] <= 250_000], "PP-N4-v0", "DIAL"))
+    assert (f"DIAL ends at {report.quote(x)}, every seed far above random actions (final performance {finals}) and the mean "
+            f"{share:.2f} of the way from random actions to the heuristic; it read {at250} at 250,000 steps.") in text
+    assert ("Its seeds first passed a return of 30 at " + ", ".join(f"{first[s]:,}" for s in range(4)) + f" and {first[4]:,} steps "
+            "and evaluated below it for the last time at " + ", ".join(f"{s:,}" for s in last_below[:-1])
+            + f" and {last_below[-1]:,} steps (seeds 0 to 4)") in text
+    assert f"its critics' mean $Q$ rose to {g[g['step'] == 300_000]['q_mean'].mean():.2f} at 300,000" in text
+    # the verdicts: both made at 300,000 steps, both inconclusive; DIAL minus MADDPG past the margin on the side of a gain
+    dm = report.difference_ci(*report.final_pair(short_runs, "PP-N4-v0", "DIAL", "MADDPG")[:2])
+    isd = report.difference_ci(*report.final_pair(short_runs, "PP-N4-v0", "IS", "DIAL")[:2])
+    margin = report.margin_of("PP-N4-v0", {"PP-N4-v0": ref})
+    assert f"margin of $\\pm {margin:.1f}$" in text
+    assert dm[1] < 0 < dm[2] and dm[2] > margin > -dm[1] and dm[0] > 0 and isd[1] < 0 < isd[2]
+    assert "an interval that contains zero and reaches past the margin on the side of a gain, so it stays *inconclusive*" in text
+    pp3 = short_runs[short_runs["env"].isin(["PP-N3-v0", "PP-N3-PO-v0"])]
+    v = report.verdict_table(short_runs, table1_weights(BOOK / "results", pp3, 5), 3,
+                             {e: reference_returns(e) for e in short_runs["env"].unique()})
+    rows = v[(v["setting"] == "PP-N4-v0") & v["comparison"].isin(["DIAL minus MADDPG", "IS minus DIAL"])]
+    assert len(rows) == 2 and rows["budget"].str.startswith("300,000 steps").all() and rows["effect"].str.endswith("(inconclusive)").all()
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert (f"DIAL {report.quote(x)} (final performance {x.min():.1f} to {x.max():.1f}, {share:.2f} of the way), every one of its "
+            f"seeds far above random actions, its seeds first passing a return of 30 between {min(first.values()):,} and "
+            f"{max(first.values()):,} steps") in fig3
 
 
 def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(short_runs):
