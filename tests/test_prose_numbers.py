@@ -1904,6 +1904,14 @@ def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
     new = load_metrics(BOOK / "results" / run)
     cols = [c for c in old.columns if c not in ("env_steps_per_s", "wall_time_s", "cpu_time_s")]  # the clocks differ
     pd.testing.assert_frame_equal(new[new["step"] <= 100_000][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
+    import json
+
+    record = {r: json.loads((BOOK / "results" / r / "config.json").read_text()).get("machine") for r in (run, run.replace("300000", "100000"))}
+    assert record[run]["cpu_capability"] == "AVX2" and record[run.replace("300000", "100000")] is None
+    rerun = " ".join((BOOK / "rerun.md").read_text().split())
+    assert ("So did PP $N=4$'s DIAL, trained from the start to 300,000 steps on 2026-12-24 and 2026-12-25 on a machine whose kernels "
+            "run AVX2 (its `config.json` records it): its first 100,000 steps repeat every logged number of the stored 100,000-step run, "
+            "all five seeds") in rerun
     d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
     g = d[d["label"] == "DIAL"]
     assert set(g["run"]) == {run} and g["step"].max() == 300_000
