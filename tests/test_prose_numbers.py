@@ -1895,7 +1895,7 @@ def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
     first evaluation past 30 and last below it, the critics' mean Q; DIAL minus MADDPG containing zero and reaching past
     the equivalence margin on the side of a gain (claim 5's DIAL part inconclusive at 300,000 steps), IS minus DIAL
     containing zero (claim 8's DIAL part), both judged at 300,000 steps by the verdict table."""
-    from is_core.experiments import load_results, table1_weights
+    from is_core.experiments import table1_weights
     from is_core.runs import load_metrics
     from is_core.train import reference_returns
 
