@@ -937,6 +937,17 @@ LOGGED = ["eval_return", "train_return", "critic_loss", "actor_loss", "auxiliary
           "actor_grad_norm", "action_saturation", "pre_tanh_abs", "updates"]
 
 
+def assert_repeats_stored(longer: str, shorter: str) -> None:
+    """The stored run ``longer``, trained from the start, repeats every logged number of the stored run ``shorter``
+    (same config and seeds, a shorter budget) over the steps ``shorter`` ran, every seed; only the clocks differ."""
+    from is_core.runs import load_metrics
+
+    old, new = load_metrics(BOOK / "results" / shorter), load_metrics(BOOK / "results" / longer)
+    cols = [c for c in old.columns if c not in ("env_steps_per_s", "wall_time_s", "cpu_time_s")]
+    assert new["step"].max() > old["step"].max()
+    pd.testing.assert_frame_equal(new[new["step"] <= old["step"].max()][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
+
+
 def _same_numbers(a, b) -> bool:
     m = a.merge(b, on=["seed", "step"], suffixes=("", "_b"))
     return len(m) == len(a) and all((m[c].fillna(0) == m[c + "_b"].fillna(0)).all() for c in LOGGED)
@@ -1398,11 +1409,7 @@ def test_the_fig6_pages_quote_pp_n2s_200k_maddpg_p_run(short_runs):
     assert (f"The 200,000-step PP $N=2$ run logged {m['wall_time_s']:,.0f} s of training wall time and {m['cpu_time_s']:,.0f} s of CPU time, "
             f"beside other training jobs and test runs, against the dry run's 0.97 h from the start ({m['wall_time_s'] / 3600 / 0.97:.2f}x and "
             f"{m['cpu_time_s'] / 3600 / 0.97:.2f}x;") in fig6
-    # its first 100,000 steps are the stored 100,000-step run's, every logged number
-    old = load_metrics(BOOK / "results" / run.replace("200000steps", "100000steps"))
-    new = load_metrics(BOOK / "results" / run)
-    cols = [c for c in old.columns if c not in ("env_steps_per_s", "wall_time_s", "cpu_time_s")]  # the clocks differ
-    pd.testing.assert_frame_equal(new[new["step"] <= 100_000][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
+    assert_repeats_stored(run, run.replace("200000steps", "100000steps"))  # its first 100,000 steps, every logged number
 
 
 def test_the_fig6_pages_table_at_100k_and_200k_is_the_stored_runs(short_runs):
@@ -1453,11 +1460,7 @@ def test_the_fig6_pages_quote_pp_n3s_200k_maddpg_p_run(short_runs):
     assert (f"The 200,000-step PP $N=3$ run logged {m['wall_time_s']:,.0f} s of training wall time and {m['cpu_time_s']:,.0f} s of CPU "
             f"time, beside PP $N=4$'s DIAL run and test runs, against the dry run's 1.77 h from the start "
             f"({m['wall_time_s'] / 3600 / 1.77:.2f}x and {m['cpu_time_s'] / 3600 / 1.77:.2f}x;") in fig6
-    # its first 100,000 steps are the stored 100,000-step run's, every logged number
-    old = load_metrics(BOOK / "results" / run.replace("200000steps", "100000steps"))
-    new = load_metrics(BOOK / "results" / run)
-    cols = [c for c in old.columns if c not in ("env_steps_per_s", "wall_time_s", "cpu_time_s")]  # the clocks differ
-    pd.testing.assert_frame_equal(new[new["step"] <= 100_000][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
+    assert_repeats_stored(run, run.replace("200000steps", "100000steps"))  # its first 100,000 steps, every logged number
 
 
 def test_the_fig6_page_quotes_the_100k_maddpg_p_runs_job_times_and_pp_n4_atocs_seeds():
@@ -1896,14 +1899,10 @@ def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
     the equivalence margin on the side of a gain (claim 5's DIAL part inconclusive at 300,000 steps), IS minus DIAL
     containing zero (claim 8's DIAL part), both judged at 300,000 steps by the verdict table."""
     from is_core.experiments import table1_weights
-    from is_core.runs import load_metrics
     from is_core.train import reference_returns
 
     run = "PP-N4-v0__dial__300000steps__seeds0-1-2-3-4__short"
-    old = load_metrics(BOOK / "results" / run.replace("300000steps", "100000steps"))
-    new = load_metrics(BOOK / "results" / run)
-    cols = [c for c in old.columns if c not in ("env_steps_per_s", "wall_time_s", "cpu_time_s")]  # the clocks differ
-    pd.testing.assert_frame_equal(new[new["step"] <= 100_000][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
+    assert_repeats_stored(run, run.replace("300000steps", "100000steps"))  # its first 100,000 steps, every logged number
     import json
 
     record = {r: json.loads((BOOK / "results" / r / "config.json").read_text()).get("machine") for r in (run, run.replace("300000", "100000"))}
