@@ -1942,6 +1942,9 @@ def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
                              {e: reference_returns(e) for e in short_runs["env"].unique()})
     rows = v[(v["setting"] == "PP-N4-v0") & v["comparison"].isin(["DIAL minus MADDPG", "IS minus DIAL"])]
     assert len(rows) == 2 and rows["budget"].str.startswith("300,000 steps").all() and rows["effect"].str.endswith("(inconclusive)").all()
+    wall = g[g["step"] == 300_000]["wall_time_s"].max()  # trained from the start: the whole logged time, against 3.06 h
+    assert f"DIAL 3.0 h, TarMAC 3.6 h, Comm-OA 2.4 h, ATOC 5.7 h; DIAL's took {wall / 3600 / 3.06:.2f}x its price" in text
+    assert "| 3.06 h |" in (BOOK / "experiments" / "fig3.md").read_text()
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     assert (f"DIAL {report.quote(x)} (final performance {x.min():.1f} to {x.max():.1f}, {share:.2f} of the way), every one of its "
             f"seeds far above random actions, its seeds first passing a return of 30 between {min(first.values()):,} and "
