@@ -1842,7 +1842,7 @@ def test_the_pp_n4_bullets_quote_maddpg_at_300k_as_its_run_gives_it(short_runs):
 
 
 def test_the_pp_n4_bullets_quote_is_at_300k_as_its_merged_run_gives_it(short_runs):
-    """reproduction.md's "At 300,000 steps (MADDPG and IS)" bullet, fig3.md, fig4.md and rerun.md: PP N=4's IS read from its
+    """reproduction.md's "At 300,000 steps (MADDPG, DIAL and IS)" bullet, fig3.md, fig4.md and rerun.md: PP N=4's IS read from its
     300,000-step run, merged from its two seed shards, each continued from its 200,000-step checkpoint (the merged run's first
     200,000 steps are the 200,000-step run's): each seed's final performance, seed 3's evaluation above the heuristic, the share
     of the span, the 250,000-step reading, the seed mean, each seed's last evaluation below 30, the critics' mean Q; and the
