@@ -36,14 +36,6 @@ PP_N4_300K_FROM_START = ("DIAL",)
 PP_N4_PAST_100K = tuple(lab for lab in SIX if lab in PP_N4_300K + PP_N4_300K_FROM_START)
 
 
-def pp_n4_at_100k(quantities: list[tuple]) -> list[tuple]:
-    """A page's PP N=4 quantities read at 100,000 steps where a scheme of :data:`PP_N4_300K_FROM_START` is in them:
-    its final performance, or a difference with it on either side, becomes the same quantity from the evaluations up
-    to 100,000 steps (the budget all six reached), as it stood before its 300,000-step run was stored."""
-    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] == "PP-N4-v0"
-            and any(lab in PP_N4_300K_FROM_START for lab in q[2:]) else q for q in quantities]
-
-
 #: the PP N=4 quantities at 200,000 and 300,000 steps of the schemes trained there from the start
 PP_N4_FROM_START_QUOTES = ([("final@", "PP-N4-v0", lab, s) for lab in PP_N4_300K_FROM_START for s in (200_000, 300_000)]
                            + [("diff@", "PP-N4-v0", a, b, s) for lab in PP_N4_300K_FROM_START for s in (200_000, 300_000)
@@ -88,14 +80,19 @@ PP_N2_RUNS_200K = runs_200k("PP-N2-v0")
 PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
 
 
+#: per setting, the schemes stored past 100,000 steps whose plain "final" and "diff" quotes on the pages were written
+#: at 100,000 steps, before their longer runs were stored: PP N=2's and PP N=3's 200,000-step runs (Fig. 3's and
+#: Fig. 6's), and PP N=4's runs trained from the start to 300,000 steps (PP N=4's MADDPG and IS, continued to 300,000
+#: steps, are quoted at 300,000 as plain quantities and at shorter budgets explicitly)
+READ_AT_100K = {env: AT_200K[env] + FIG6_200K.get(env, ()) for env in AT_200K} | {"PP-N4-v0": PP_N4_300K_FROM_START}
+
+
 def at_100k(quantities: list[tuple]) -> list[tuple]:
-    """A page's PP N=2 and PP N=3 quantities read at 100,000 steps: a final performance of a scheme stored at
-    200,000 steps too (:data:`AT_200K`), or a difference between two such schemes, becomes the same quantity from
-    the evaluations up to 100,000 steps (the budget every scheme of the setting reached); the 200,000-step ones
-    are listed on their own."""
-    at_200k = {env: AT_200K[env] + FIG6_200K.get(env, ()) for env in AT_200K}
-    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] in at_200k
-            and all(lab in at_200k[q[1]] for lab in q[2:]) else q for q in quantities]
+    """A page's quantities read at 100,000 steps: a final performance of a scheme of :data:`READ_AT_100K`, or a
+    difference with such a scheme on either side, becomes the same quantity from the evaluations up to 100,000
+    steps (the budget every scheme of the setting reached); the longer budgets' quantities are listed on their own."""
+    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] in READ_AT_100K
+            and any(lab in READ_AT_100K[q[1]] for lab in q[2:]) else q for q in quantities]
 
 
 def diffs_200k(env: str) -> list[tuple]:
@@ -125,7 +122,7 @@ TJ_N4_100K = SIX
 #: ("diff@", env, a, b, steps) the same as "final" and "diff" from the evaluations up to ``steps`` only (a run
 #: continued to a longer budget, quoted also at the budget the others reached)
 QUOTED: dict[str, list[tuple]] = {
-    "reproduction.md": pp_n4_at_100k(at_100k(
+    "reproduction.md": at_100k(
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX]
         + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
         + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
@@ -176,10 +173,10 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000),
            ("diff", "PP-N4-v0", "IS", "IS (H=7)")] + [("diff@", "PP-N4-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
-    )) + [("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)]
+    ) + [("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)]
       + [q for e in FIG6_200K for q in (("final", e, "MADDPG-p"), ("diff", e, "IS", "MADDPG-p"), ("diff", e, "MADDPG-p", "MADDPG"))]
       + PP_N4_FROM_START_QUOTES,
-    "experiments/fig3.md": pp_n4_at_100k([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
+    "experiments/fig3.md": at_100k([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
                             + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
                             + [("final@", "CN-N3-v0", lab, 50_000) for lab in CN_N3_100K]
