@@ -450,6 +450,25 @@ def first_past_30(curves) -> dict[int, int]:
     return {int(k): int(c[c > 30].index.min()) for k, c in curves.items() if (c > 30).any()}
 
 
+def pp_n4_longest(short_runs, label: str, run: str):
+    """PP N=4's ``label`` read from its 300,000-step run ``run`` (the pages' seeds for it): the runs one per seed, its
+    rows, the reference returns, each seed's final performance, the mean's share of the span from random actions to the
+    heuristic, the curves (evaluation return by step and seed) and the 250,000-step reading as the pages quote it."""
+    from types import SimpleNamespace
+
+    from is_core.train import reference_returns
+
+    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
+    g = d[d["label"] == label]
+    assert set(g["run"]) == {run} and g["step"].max() == 300_000
+    ref = reference_returns("PP-N4-v0")
+    x = report.final_per_seed(d, "PP-N4-v0", label)
+    return SimpleNamespace(d=d, g=g, ref=ref, x=x, share=(x.mean() - ref["random"]) / (ref["heuristic"] - ref["random"]),
+                           curves=g.pivot(index="step", columns="seed", values="eval_return"),
+                           finals=", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}",
+                           at250=report.quote(report.final_per_seed(d[d["step"] <= 250_000], "PP-N4-v0", label)))
+
+
 def after_50k_sentence(means, label: str, since: int, random: float, name: str) -> str:
     """The PP N=4 bullets' sentence on a variant's 5-seed mean after 50,000 steps: at how many evaluations it
     passed random actions' return, every one from ``since`` on (checked here), the mean there and at 100,000."""
@@ -1799,25 +1818,16 @@ def test_the_pp_n4_bullets_quote_maddpg_at_300k_as_its_run_gives_it(short_runs):
     performance, the share of the span, the 250,000-step reading, the seed mean, each seed's last evaluation below 30, the
     critics' mean Q, and how far its interval's lower end is above random actions'."""
     from is_core.experiments import mean_ci95
-    from is_core.train import reference_returns
-
-    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
-    g = d[d["label"] == "MADDPG"]
-    assert set(g["run"]) == {PP_N4_MADDPG_300K} and g["step"].max() == 300_000
     from is_core.runs import load_metrics
 
+    r = pp_n4_longest(short_runs, "MADDPG", PP_N4_MADDPG_300K)
+    d, g, ref, x, share, curves, finals, at250 = r.d, r.g, r.ref, r.x, r.share, r.curves, r.finals, r.at250
     old = load_metrics(BOOK / "results" / PP_N4_MADDPG_200K)
     new = load_metrics(BOOK / "results" / PP_N4_MADDPG_300K)
     assert new[new["step"] <= 200_000].reset_index(drop=True).equals(old), "its first 200,000 steps are the 200,000-step run's"
-    ref = reference_returns("PP-N4-v0")
-    x = report.final_per_seed(d, "PP-N4-v0", "MADDPG")
-    share = (x.mean() - ref["random"]) / (ref["heuristic"] - ref["random"])
     _, lo, _ = mean_ci95(list(x))
     assert x.min() > 10 * ref["random"] and lo > ref["random"]
     text = " ".join((BOOK / "reproduction.md").read_text().split())
-    finals = ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}"
-    at250 = report.quote(report.final_per_seed(d[d["step"] <= 250_000], "PP-N4-v0", "MADDPG"))
-    curves = g.pivot(index="step", columns="seed", values="eval_return")
     mean = curves.mean(axis=1)
     assert (f"MADDPG ends at {report.quote(x)}, every seed far above random actions (final performance {finals}) and the mean a "
             f"little over half of the way from random actions to the heuristic ({share:.2f} of that span); it read {at250} at "
@@ -1846,26 +1856,18 @@ def test_the_pp_n4_bullets_quote_is_at_300k_as_its_merged_run_gives_it(short_run
     shards' job times (the sweep's log) within 1.000-1.025x of the training wall time each logged past 200,000 steps."""
     from is_core.runs import load_metrics
     from is_core.shards import shard_seeds
-    from is_core.train import reference_returns
 
     run = BOOK / "results" / PP_N4_IS_300K
     assert shard_seeds(run) == [(0, 1, 2), (3, 4)]
     new, old = load_metrics(run), load_metrics(BOOK / "results" / PP_N4_IS_200K)
     assert new[new["step"] <= 200_000].reset_index(drop=True).equals(old), "its first 200,000 steps are the 200,000-step run's"
-    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
-    g = d[d["label"] == "IS"]
-    assert set(g["run"]) == {PP_N4_IS_300K} and g["step"].max() == 300_000
-    ref = reference_returns("PP-N4-v0")
-    x = report.final_per_seed(d, "PP-N4-v0", "IS")
-    share = (x.mean() - ref["random"]) / (ref["heuristic"] - ref["random"])
-    curves = g.pivot(index="step", columns="seed", values="eval_return")
+    r = pp_n4_longest(short_runs, "IS", PP_N4_IS_300K)
+    d, g, ref, x, share, curves, finals, at250 = r.d, r.g, r.ref, r.x, r.share, r.curves, r.finals, r.at250
     mean = curves.mean(axis=1)
     top = curves[3]
     above = top[top > ref["heuristic"]]
     assert x.min() > 10 * ref["random"] and 0 < ref["heuristic"] - x[3] < 6 and (curves.drop(columns=3) < ref["heuristic"]).all().all()
     text = " ".join((BOOK / "reproduction.md").read_text().split())
-    finals = ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}"
-    at250 = report.quote(report.final_per_seed(d[d["step"] <= 250_000], "PP-N4-v0", "IS"))
     assert mean.idxmax() == 300_000
     assert (f"IS ends at {report.quote(x)}, every seed far above random actions (final performance {finals}; seed 3's "
             f"within 6 of the heuristic's 290.4, and above it at {WORDS[len(above)]} of that seed's evaluations, the first at "
@@ -1888,45 +1890,92 @@ def test_the_pp_n4_bullets_quote_is_at_300k_as_its_merged_run_gives_it(short_run
     assert f"merged again, the first merged run continued so: {jobs[0]:,} s and {jobs[1]:,} s against the dry run's 0.99 h and 0.66 h" in rerun
 
 
-def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
-    """reproduction.md's "At 300,000 steps (MADDPG, DIAL and IS)" bullet, its verdicts and fig3.md: PP N=4's DIAL read from
-    its 300,000-step run (trained from the start; its first 100,000 steps repeat the stored 100,000-step run's every logged
-    number, all five seeds): each seed's final performance, the share of the span, the 250,000-step reading, each seed's
-    first evaluation past 30 and last below it, the critics' mean Q; DIAL minus MADDPG containing zero and reaching past
-    the equivalence margin on the side of a gain (claim 5's DIAL part inconclusive at 300,000 steps), IS minus DIAL
-    containing zero (claim 8's DIAL part), both judged at 300,000 steps by the verdict table."""
-    from is_core.experiments import table1_weights
-    from is_core.train import reference_returns
+def seeds_phrase(seeds) -> str:
+    """"seed 3", "seeds 3 and 4", "seeds 0, 1 and 2": the pages' names for a set of seeds."""
+    seeds = sorted(seeds)
+    return f"seed {seeds[0]}" if len(seeds) == 1 else "seeds " + ", ".join(map(str, seeds[:-1])) + f" and {seeds[-1]}"
 
-    run = "PP-N4-v0__dial__300000steps__seeds0-1-2-3-4__short"
-    assert_repeats_stored(run, run.replace("300000steps", "100000steps"))  # its first 100,000 steps, every logged number
+
+def steps_list(steps) -> str:
+    steps = [f"{int(s):,}" for s in steps]
+    return steps[0] if len(steps) == 1 else ", ".join(steps[:-1]) + f" and {steps[-1]}"
+
+
+def from_the_start_sentences(r, label: str) -> list[str]:
+    """The reproduction page's sentences on a PP N=4 scheme trained from the start to 300,000 steps, from its run ``r``
+    (:func:`pp_n4_longest`): where it ends (each seed's final performance, which seeds are far above random actions, the
+    share of the span, the 250,000-step reading), when each seed first passed a return of 30 and last evaluated below it
+    (and which never passed it), and the critics' mean Q at 300,000 steps."""
+    far = [k for k, v in enumerate(r.x) if v > 10 * r.ref["random"]]
+    where = (f"every seed far above random actions (final performance {r.finals})" if len(far) == len(r.x) else
+             f"{seeds_phrase(far)} far above random actions and {seeds_phrase(set(range(len(r.x))) - set(far))} not "
+             f"(final performance {r.finals})")
+    first = first_past_30(r.curves)
+    last_below = {k: int(c[c < 30].index.max()) for k, c in r.curves.items() if k in first}
+    passed = (f"Its seeds first passed a return of 30 at {steps_list(first.values())} steps and evaluated below it for the "
+              f"last time at {steps_list(last_below.values())} steps (seeds 0 to 4)" if len(first) == len(r.curves.columns) else
+              f"Its {seeds_phrase(first)} first passed a return of 30 at {steps_list(first.values())} steps and evaluated below "
+              f"it for the last time at {steps_list(last_below.values())} steps, and {seeds_phrase(set(r.curves.columns) - set(first))} "
+              "never passed it")
+    q = r.g.groupby("step")["q_mean"].mean()
+    assert q.loc[300_000] > q.loc[100_000]
+    return [f"{label} ends at {report.quote(r.x)}, {where} and the mean {r.share:.2f} of the way from random actions to the "
+            f"heuristic; it read {r.at250} at 250,000 steps.", passed, f"its critics' mean $Q$ rose to {q.loc[300_000]:.2f} at 300,000"]
+
+
+PP_N4_FROM_START_RUNS = {lab: f"PP-N4-v0__{folder}__300000steps__seeds0-1-2-3-4__short"
+                         for lab, folder in (("DIAL", "dial"), ("TarMAC", "tarmac"), ("Comm-OA", "comm_oa"), ("ATOC", "atoc"))
+                         if lab in PP_N4_300K_FROM_START}
+
+
+@pytest.mark.parametrize("label", PP_N4_300K_FROM_START)
+def test_the_pp_n4_bullets_quote_each_scheme_trained_from_the_start_to_300k_as_its_run_gives_it(short_runs, label):
+    """reproduction.md's "At 300,000 steps" bullet and fig3.md: a PP N=4 scheme trained from the start to 300,000 steps
+    (`short-300k`), read from that run, whose first 100,000 steps repeat the stored 100,000-step run's every logged number,
+    all five seeds (so the pages' 100,000-step numbers did not move): each seed's final performance and which are far above
+    random actions, the share of the span, the 250,000-step reading, each seed's first evaluation past 30 and last below it,
+    the critics' mean Q; and its job's training wall and CPU time in fig3.md's cost table against the dry run's price."""
     import json
 
+    run = PP_N4_FROM_START_RUNS[label]
+    assert_repeats_stored(run, run.replace("300000steps", "100000steps"))  # its first 100,000 steps, every logged number
+    assert json.loads((BOOK / "results" / run / "config.json").read_text())["machine"]["cpu_capability"] == "AVX2"
+    r = pp_n4_longest(short_runs, label, run)
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    for sentence in from_the_start_sentences(r, label):
+        assert sentence in text
+    first = first_past_30(r.curves)
+    fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
+    assert f"{label} {report.quote(r.x)} (final performance {r.x.min():.1f} to {r.x.max():.1f}, {r.share:.2f} of the way)" in fig3
+    assert (f"its seeds first passing a return of 30 between {min(first.values()):,} and {max(first.values()):,} steps"
+            if len(first) == 5 else f"its {seeds_phrase(first)} first passing a return of 30 at {steps_list(first.values())} steps") in fig3
+    price = {"DIAL": 3.06, "TarMAC": 3.55, "Comm-OA": 2.40, "ATOC": 5.60}[label]  # the dry run's, from the start, in hours
+    end = r.g[r.g["step"] == 300_000]
+    wall, cpu = end["wall_time_s"].max(), end["cpu_time_s"].max()
+    assert f"| PP $N=4$, 300,000 steps | {label} (from the start, " in fig3
+    assert (f"| {wall:,.0f} s logged | {price:.2f} h | {wall / 3600 / price:.2f}x, the training wall time it logged against the "
+            f"dry run ({cpu:,.0f} s of CPU time: {cpu / 3600 / price:.2f}x); its first 100,000 steps repeat the stored 100,000-step "
+            "run bit for bit |") in fig3
+
+
+def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
+    """reproduction.md's "At 300,000 steps" bullet, its verdicts and rerun.md: PP N=4's DIAL, trained from the start to
+    300,000 steps on an AVX2 machine (its stored 100,000-step run records none), repeats that run; DIAL minus MADDPG contains
+    zero and reaches past the equivalence margin on the side of a gain (claim 5's DIAL part inconclusive at 300,000 steps),
+    IS minus DIAL contains zero (claim 8's DIAL part), both judged at 300,000 steps by the verdict table."""
+    from is_core.experiments import table1_weights
+    from is_core.train import reference_returns
+    import json
+
+    run = PP_N4_FROM_START_RUNS["DIAL"]
     record = {r: json.loads((BOOK / "results" / r / "config.json").read_text()).get("machine") for r in (run, run.replace("300000", "100000"))}
     assert record[run]["cpu_capability"] == "AVX2" and record[run.replace("300000", "100000")] is None
     rerun = " ".join((BOOK / "rerun.md").read_text().split())
     assert ("So did PP $N=4$'s DIAL, trained from the start to 300,000 steps on 2026-12-24 and 2026-12-25 on a machine whose kernels "
             "run AVX2 (its `config.json` records it): its first 100,000 steps repeat every logged number of the stored 100,000-step run, "
             "all five seeds") in rerun
-    d = report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"])
-    g = d[d["label"] == "DIAL"]
-    assert set(g["run"]) == {run} and g["step"].max() == 300_000
-    ref = reference_returns("PP-N4-v0")
-    x = report.final_per_seed(d, "PP-N4-v0", "DIAL")
-    share = (x.mean() - ref["random"]) / (ref["heuristic"] - ref["random"])
-    assert x.min() > 10 * ref["random"]
-    curves = g.pivot(index="step", columns="seed", values="eval_return")
-    first = first_past_30(curves)
-    last_below = [int(c[c < 30].index.max()) for _, c in curves.items()]
     text = " ".join((BOOK / "reproduction.md").read_text().split())
-    finals = ", ".join(f"{v:.1f}" for v in x[:-1]) + f" and {x[-1]:.1f}"
-    at250 = report.quote(report.final_per_seed(d[d["step"] <= 250_000], "PP-N4-v0", "DIAL"))
-    assert (f"DIAL ends at {report.quote(x)}, every seed far above random actions (final performance {finals}) and the mean "
-            f"{share:.2f} of the way from random actions to the heuristic; it read {at250} at 250,000 steps.") in text
-    assert ("Its seeds first passed a return of 30 at " + ", ".join(f"{first[s]:,}" for s in range(4)) + f" and {first[4]:,} steps "
-            "and evaluated below it for the last time at " + ", ".join(f"{s:,}" for s in last_below[:-1])
-            + f" and {last_below[-1]:,} steps (seeds 0 to 4)") in text
-    assert f"its critics' mean $Q$ rose to {g[g['step'] == 300_000]['q_mean'].mean():.2f} at 300,000" in text
+    ref = reference_returns("PP-N4-v0")
     # the verdicts: both made at 300,000 steps, both inconclusive; DIAL minus MADDPG past the margin on the side of a gain
     dm = report.difference_ci(*report.final_pair(short_runs, "PP-N4-v0", "DIAL", "MADDPG")[:2])
     isd = report.difference_ci(*report.final_pair(short_runs, "PP-N4-v0", "IS", "DIAL")[:2])
@@ -1939,13 +1988,11 @@ def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
                              {e: reference_returns(e) for e in short_runs["env"].unique()})
     rows = v[(v["setting"] == "PP-N4-v0") & v["comparison"].isin(["DIAL minus MADDPG", "IS minus DIAL"])]
     assert len(rows) == 2 and rows["budget"].str.startswith("300,000 steps").all() and rows["effect"].str.endswith("(inconclusive)").all()
-    wall = g[g["step"] == 300_000]["wall_time_s"].max()  # trained from the start: the whole logged time, against 3.06 h
+    r = pp_n4_longest(short_runs, "DIAL", run)
+    wall = r.g[r.g["step"] == 300_000]["wall_time_s"].max()  # trained from the start: the whole logged time, against 3.06 h
     assert f"DIAL 3.0 h, TarMAC 3.6 h, Comm-OA 2.4 h, ATOC 5.7 h; DIAL's took {wall / 3600 / 3.06:.2f}x its price" in text
-    assert "| 3.06 h |" in (BOOK / "experiments" / "fig3.md").read_text()
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
-    assert (f"DIAL {report.quote(x)} (final performance {x.min():.1f} to {x.max():.1f}, {share:.2f} of the way), every one of its "
-            f"seeds far above random actions, its seeds first passing a return of 30 between {min(first.values()):,} and "
-            f"{max(first.values()):,} steps") in fig3
+    assert f"DIAL {report.quote(r.x)} (final performance {r.x.min():.1f} to {r.x.max():.1f}, {r.share:.2f} of the way), every one of its seeds far above random actions" in fig3
 
 
 def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(short_runs):
