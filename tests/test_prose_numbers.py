@@ -31,7 +31,7 @@ PP_N4_200K = ("MADDPG", "IS")
 PP_N4_300K = ("MADDPG", "IS")
 #: and those trained from the start to 300,000 steps (short-300k), whose first 100,000 steps repeat the stored
 #: 100,000-step runs bit for bit: quoted at 300,000 and 200,000 steps too, and at 100,000 where the page reads the six
-PP_N4_300K_FROM_START = ("DIAL",)
+PP_N4_300K_FROM_START = ("DIAL", "TarMAC", "Comm-OA")
 #: every scheme stored past 100,000 steps on PP N=4
 PP_N4_PAST_100K = tuple(lab for lab in SIX if lab in PP_N4_300K + PP_N4_300K_FROM_START)
 
@@ -869,22 +869,22 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert (pp4.drop(index=list(PP_N4_PAST_100K))["steps"] == 100_000).all()
     assert (pp4.loc[list(PP_N4_PAST_100K), "steps"] == 300_000).all()
     at200 = trend_table(short_runs[short_runs["run"].isin([PP_N4_MADDPG_200K, PP_N4_IS_200K])], envs=["PP-N4-v0"]).set_index("scheme")
-    assert PP_N4_PAST_100K == ("MADDPG", "DIAL", "IS")
-    assert (f"MADDPG, DIAL and IS are rising by this rule, read at 300,000 steps, the three schemes stored past "
-            f"100,000 steps there: MADDPG {pp4.loc['MADDPG', 'gain']}, DIAL {pp4.loc['DIAL', 'gain']} and IS {pp4.loc['IS', 'gain']} "
-            f"over their second half (MADDPG and IS {at200.loc['MADDPG', 'gain']} and {at200.loc['IS', 'gain']} over the second halves "
+    past = PP_N4_PAST_100K
+    assert (f"{listed_names(past)} are rising by this rule, read at 300,000 steps, the {WORDS[len(past)]} schemes stored past "
+            f"100,000 steps there: " + listed_names([f"{lab} {pp4.loc[lab, 'gain']}" for lab in past])
+            + f" over their second half (MADDPG and IS {at200.loc['MADDPG', 'gain']} and {at200.loc['IS', 'gain']} over the second halves "
             f"of their 200,000-step runs)") in bullet
     stored = short_runs[short_runs["run"].isin([PP_N4_IS_100K, PP_N4_MADDPG_100K])]
     replicate = trend_table(stored, envs=["PP-N4-v0"]).set_index("scheme")
-    assert (f"(their stored 100,000-step replicates rose MADDPG {replicate.loc['MADDPG', 'gain']} and IS "
+    assert (f"(the stored 100,000-step replicates rose MADDPG {replicate.loc['MADDPG', 'gain']} and IS "
             f"{replicate.loc['IS', 'gain']} over their second half)") in bullet
     d4 = report.one_run_per_seed(short_runs[(short_runs["env"] == "PP-N4-v0") & short_runs["label"].isin(PP_N4_PAST_100K)])
     took_off = {lab: sorted(first_past_30(g.pivot(index="step", columns="seed", values="eval_return")).values())
                 for lab, g in d4.groupby("label")}
     assert all(len(v) == 5 for v in took_off.values())
-    assert (f"every seed of IS having taken off between {took_off['IS'][0]:,} and {took_off['IS'][-1]:,} steps, MADDPG's between "
-            f"{took_off['MADDPG'][0]:,} and {took_off['MADDPG'][-1]:,} and DIAL's between {took_off['DIAL'][0]:,} and "
-            f"{took_off['DIAL'][-1]:,}") in bullet
+    others = [f"{lab}'s between {took_off[lab][0]:,} and {took_off[lab][-1]:,}" for lab in past if lab != "IS"]
+    assert (f"every seed of IS having taken off between {took_off['IS'][0]:,} and {took_off['IS'][-1]:,} steps, "
+            + ", ".join(others[:-1]) + f" and {others[-1]} (the") in bullet
     assert pp4.loc["ATOC", "steps"] == 100_000 and f"ATOC gained {pp4.loc['ATOC', 'gain']} over its second half" in bullet
     # the CN N=3 bullet: MADDPG hardly moved after 50,000 steps, the four communication baselines kept rising
     cn = t[t["setting"] == "CN-N3-v0"].set_index("scheme")
@@ -1957,15 +1957,18 @@ def test_the_pp_n4_bullets_quote_each_scheme_trained_from_the_start_to_300k_as_i
     assert row[0].endswith("its first 100,000 steps repeat the stored 100,000-step run bit for bit |")
 
 
-def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
-    """reproduction.md's "At 300,000 steps" bullet, its verdicts and rerun.md: PP N=4's DIAL, trained from the start to
-    300,000 steps on an AVX2 machine (its stored 100,000-step run records none), repeats that run; DIAL minus MADDPG contains
-    zero and reaches past the equivalence margin on the side of a gain (claim 5's DIAL part inconclusive at 300,000 steps),
-    IS minus DIAL contains zero (claim 8's DIAL part), both judged at 300,000 steps by the verdict table."""
+def test_the_pp_n4_verdicts_of_the_schemes_trained_from_the_start_to_300k(short_runs):
+    """reproduction.md's PP N=4 bullets, verdicts and rerun.md on DIAL, TarMAC and Comm-OA, trained from the start to
+    300,000 steps: DIAL's run on an AVX2 machine (its stored 100,000-step run records none); DIAL minus MADDPG and TarMAC
+    minus MADDPG contain zero and reach past the equivalence margin on the side of a gain (claim 5's two parts
+    inconclusive), Comm-OA minus MADDPG past it on both sides (claim 1 on PP N=4 inconclusive), IS minus each contains
+    zero (claim 8's parts), every one judged at 300,000 steps by the verdict table; IS minus Comm-OA excluded zero at
+    200,000 steps, the others did not; TarMAC's mean a hair above IS's; the jobs' times against their dry-run prices."""
     from is_core.experiments import table1_weights
     from is_core.train import reference_returns
     import json
 
+    assert PP_N4_300K_FROM_START == ("DIAL", "TarMAC", "Comm-OA")
     run = PP_N4_FROM_START_RUNS["DIAL"]
     record = {r: json.loads((BOOK / "results" / r / "config.json").read_text()).get("machine") for r in (run, run.replace("300000", "100000"))}
     assert record[run]["cpu_capability"] == "AVX2" and record[run.replace("300000", "100000")] is None
@@ -1975,21 +1978,39 @@ def test_the_pp_n4_bullets_quote_dial_at_300k_as_its_run_gives_it(short_runs):
             "all five seeds") in rerun
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     ref = reference_returns("PP-N4-v0")
-    # the verdicts: both made at 300,000 steps, both inconclusive; DIAL minus MADDPG past the margin on the side of a gain
-    dm = report.difference_ci(*report.final_pair(short_runs, "PP-N4-v0", "DIAL", "MADDPG")[:2])
-    isd = report.difference_ci(*report.final_pair(short_runs, "PP-N4-v0", "IS", "DIAL")[:2])
     margin = report.margin_of("PP-N4-v0", {"PP-N4-v0": ref})
     assert f"margin of $\\pm {margin:.1f}$" in text
-    assert dm[1] < 0 < dm[2] and dm[2] > margin > -dm[1] and dm[0] > 0 and isd[1] < 0 < isd[2]
-    assert "an interval that contains zero and reaches past the margin on the side of a gain, so it stays *inconclusive*" in text
+
+    def diff(a, b, steps=None):
+        runs = short_runs if steps is None else short_runs[short_runs["step"] <= steps]
+        return report.difference_ci(*report.final_pair(runs, "PP-N4-v0", a, b)[:2])
+
+    for lab in ("DIAL", "TarMAC"):  # past the margin on the side of a gain only
+        m, lo, hi = diff(lab, "MADDPG")
+        assert lo < 0 < hi and hi > margin > -lo and m > 0
+    m, lo, hi = diff("Comm-OA", "MADDPG")
+    assert -lo > margin and hi > margin
+    assert all(diff("IS", lab)[1] < 0 < diff("IS", lab)[2] for lab in PP_N4_300K_FROM_START)
+    assert diff("IS", "Comm-OA", 200_000)[1] > 0 and all(diff("IS", lab, 200_000)[1] < 0 for lab in ("DIAL", "TarMAC"))
+    assert ("intervals that contain zero and reach past the margin on the side of a gain, so both parts stay *inconclusive*" in text
+            and "an interval that reaches past the margin on both sides, so claim 1 on PP $N=4$ stays *inconclusive*" in text)
+    x = {lab: report.final_per_seed(report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"]), "PP-N4-v0", lab).mean()
+         for lab in ("TarMAC", "IS")}
+    assert f"(TarMAC's mean {x['TarMAC'] - x['IS']:.2f} above IS's)" in text
     pp3 = short_runs[short_runs["env"].isin(["PP-N3-v0", "PP-N3-PO-v0"])]
     v = report.verdict_table(short_runs, table1_weights(BOOK / "results", pp3, 5), 3,
                              {e: reference_returns(e) for e in short_runs["env"].unique()})
-    rows = v[(v["setting"] == "PP-N4-v0") & v["comparison"].isin(["DIAL minus MADDPG", "IS minus DIAL"])]
-    assert len(rows) == 2 and rows["budget"].str.startswith("300,000 steps").all() and rows["effect"].str.endswith("(inconclusive)").all()
+    judged = [f"{lab} minus MADDPG" for lab in PP_N4_300K_FROM_START] + [f"IS minus {lab}" for lab in PP_N4_300K_FROM_START]
+    rows = v[(v["setting"] == "PP-N4-v0") & v["comparison"].isin(judged)]
+    assert len(rows) == 6 and rows["budget"].str.startswith("300,000 steps").all() and rows["effect"].str.endswith("(inconclusive)").all()
+    assert set(rows[rows["comparison"] == "Comm-OA minus MADDPG"]["#"]) == {1}
+    ratios = {}
+    for lab, price in (("DIAL", 3.06), ("TarMAC", 3.55), ("Comm-OA", 2.40)):  # trained from the start: the whole logged time
+        g = pp_n4_longest(short_runs, lab, PP_N4_FROM_START_RUNS[lab]).g
+        ratios[lab] = g[g["step"] == 300_000]["wall_time_s"].max() / 3600 / price
+    assert (f"DIAL 3.0 h, TarMAC 3.6 h, Comm-OA 2.4 h, ATOC 5.7 h; DIAL's took {ratios['DIAL']:.2f}x its price, TarMAC's "
+            f"{ratios['TarMAC']:.2f}x and Comm-OA's {ratios['Comm-OA']:.2f}x") in text
     r = pp_n4_longest(short_runs, "DIAL", run)
-    wall = r.g[r.g["step"] == 300_000]["wall_time_s"].max()  # trained from the start: the whole logged time, against 3.06 h
-    assert f"DIAL 3.0 h, TarMAC 3.6 h, Comm-OA 2.4 h, ATOC 5.7 h; DIAL's took {wall / 3600 / 3.06:.2f}x its price" in text
     fig3 = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
     assert f"DIAL {report.quote(r.x)} (final performance {r.x.min():.1f} to {r.x.max():.1f}, {r.share:.2f} of the way), every one of its seeds far above random actions" in fig3
 
@@ -2002,12 +2023,12 @@ def test_the_pages_quote_pp_n4_is_stored_100k_run_beside_its_200k_replicate(shor
     stored = d[d["run"] == PP_N4_IS_100K]
     at50 = report.quote(report.final_per_seed(stored[stored["step"] <= 50_000], "PP-N4-v0", "IS"))
     at100 = report.quote(report.final_per_seed(stored, "PP-N4-v0", "IS"))
-    comm = report.one_run_per_seed(d[d["label"] == "Comm-OA"])
+    comm = report.one_run_per_seed(d[(d["label"] == "Comm-OA") & (d["step"] <= 100_000)])  # at the steps both reached
     versus = report.quote_difference(report.final_per_seed(stored, "PP-N4-v0", "IS"), report.final_per_seed(comm, "PP-N4-v0", "Comm-OA"))
     repro = " ".join((BOOK / "reproduction.md").read_text().split())
     assert f"the stored run, continued from the 50,000-step one, gave {at50} at 50,000 steps and {at100} at 100,000" in repro
     assert f"the stored 100,000-step run gave {at50})" in repro  # Fig. 4's bullet
-    assert f"the interval against Comm-OA excluded zero, {versus}, and the others did not" in repro
+    assert f"and at 100,000 with the stored 100,000-step run of IS, the replicate, {versus}; the others did not at any budget)" in repro
     # and IS against MADDPG's stored replicate at 100,000 steps
     longest = report.one_run_per_seed(d[d["label"] == "IS"])
     is100 = report.final_per_seed(longest[longest["step"] <= 100_000], "PP-N4-v0", "IS")
