@@ -122,6 +122,7 @@ TJ_N4_100K = SIX
 #: ("diff@", env, a, b, steps) the same as "final" and "diff" from the evaluations up to ``steps`` only (a run
 #: continued to a longer budget, quoted also at the budget the others reached)
 QUOTED: dict[str, list[tuple]] = {
+    "intro.md": [("final@", "PP-N4-v0", lab, 300_000) for lab in PP_N4_PAST_100K],
     "reproduction.md": at_100k(
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX]
         + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
@@ -1992,6 +1993,12 @@ def test_the_pp_n4_verdicts_of_the_schemes_trained_from_the_start_to_300k(short_
     assert -lo > margin and hi > margin
     assert all(diff("IS", lab)[1] < 0 < diff("IS", lab)[2] for lab in PP_N4_300K_FROM_START)
     assert diff("IS", "Comm-OA", 200_000)[1] > 0 and all(diff("IS", lab, 200_000)[1] < 0 for lab in ("DIAL", "TarMAC"))
+    # intro.md: "none told apart from another", every pair of the five stored at 300,000 steps
+    from itertools import combinations
+
+    assert all(diff(a, b)[1] < 0 < diff(a, b)[2] for a, b in combinations(PP_N4_PAST_100K, 2))
+    intro = " ".join((BOOK / "intro.md").read_text().split())
+    assert "beside IS's 214.1 [163.6, 264.6] and MADDPG's 164.8 [114.3, 215.3], none told apart from another (ATOC is stored" in intro
     assert ("intervals that contain zero and reach past the margin on the side of a gain, so both parts stay *inconclusive*" in text
             and "an interval that reaches past the margin on both sides, so claim 1 on PP $N=4$ stays *inconclusive*" in text)
     x = {lab: report.final_per_seed(report.one_run_per_seed(short_runs[short_runs["env"] == "PP-N4-v0"]), "PP-N4-v0", lab).mean()
