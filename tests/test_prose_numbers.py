@@ -87,12 +87,36 @@ PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
 READ_AT_100K = {env: AT_200K[env] + FIG6_200K.get(env, ()) for env in AT_200K} | {"PP-N4-v0": PP_N4_300K_FROM_START}
 
 
+def at_budget(quantities: list[tuple], longer: dict[str, tuple], steps: int) -> list[tuple]:
+    """A page's quantities read at ``steps``: a final performance of a scheme that ``longer`` lists for its setting
+    (stored past ``steps`` there), or a difference with such a scheme on either side, becomes the same quantity from
+    the evaluations up to ``steps``; the longer budgets' quantities are listed on their own."""
+    return [(q[0] + "@", *q[1:], steps) if q[0] in ("final", "diff") and q[1] in longer
+            and any(lab in longer[q[1]] for lab in q[2:]) else q for q in quantities]
+
+
 def at_100k(quantities: list[tuple]) -> list[tuple]:
-    """A page's quantities read at 100,000 steps: a final performance of a scheme of :data:`READ_AT_100K`, or a
-    difference with such a scheme on either side, becomes the same quantity from the evaluations up to 100,000
-    steps (the budget every scheme of the setting reached); the longer budgets' quantities are listed on their own."""
-    return [(q[0] + "@", *q[1:], 100_000) if q[0] in ("final", "diff") and q[1] in READ_AT_100K
-            and any(lab in READ_AT_100K[q[1]] for lab in q[2:]) else q for q in quantities]
+    """A page's quantities written at 100,000 steps (the budget every scheme of the setting reached) for the schemes
+    of :data:`READ_AT_100K`."""
+    return at_budget(quantities, READ_AT_100K, 100_000)
+
+
+#: per setting, the schemes stored at 300,000 steps on PP N=2 and PP N=3 (`short-300k`, continued from their
+#: 200,000-step runs), whose plain "final" and "diff" quotes on the pages were written at 200,000 steps
+AT_300K: dict[str, tuple] = {"PP-N2-v0": (), "PP-N3-v0": ()}
+
+
+def at_200k(quantities: list[tuple]) -> list[tuple]:
+    """A page's quantities written at 200,000 steps, read there for the schemes of :data:`AT_300K`."""
+    return at_budget(quantities, AT_300K, 200_000)
+
+
+def test_at_budget_reads_only_the_longer_schemes_plain_quotes_at_the_budget():
+    q = [("final", "E", "A"), ("final", "E", "B"), ("diff", "E", "B", "A"), ("diff", "F", "A", "B"), ("early", "E", "A", "B"),
+         ("final@", "E", "A", 50_000)]
+    assert at_budget(q, {"E": ("A",)}, 200_000) == [
+        ("final@", "E", "A", 200_000), ("final", "E", "B"), ("diff@", "E", "B", "A", 200_000), ("diff", "F", "A", "B"),
+        ("early", "E", "A", "B"), ("final@", "E", "A", 50_000)]
 
 
 def diffs_200k(env: str) -> list[tuple]:
@@ -174,8 +198,8 @@ QUOTED: dict[str, list[tuple]] = {
         + [("early", "PP-N4-v0", a, "IS (H=7)") for a in ("IS (H=3)", "IS")]
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000),
            ("diff", "PP-N4-v0", "IS", "IS (H=7)")] + [("diff@", "PP-N4-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
-    ) + [("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)]
-      + [q for e in FIG6_200K for q in (("final", e, "MADDPG-p"), ("diff", e, "IS", "MADDPG-p"), ("diff", e, "MADDPG-p", "MADDPG"))]
+    ) + at_200k([("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)]
+                + [q for e in FIG6_200K for q in (("final", e, "MADDPG-p"), ("diff", e, "IS", "MADDPG-p"), ("diff", e, "MADDPG-p", "MADDPG"))])
       + PP_N4_FROM_START_QUOTES,
     "experiments/fig3.md": at_100k([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
@@ -215,7 +239,7 @@ QUOTED: dict[str, list[tuple]] = {
         + [("final@", "PP-N4-v0", "IS (no attention)", 50_000)]
         + [("final@", "PP-N4-v0", "IS (H=7)", 50_000), ("diff@", "PP-N4-v0", "IS (H=7)", "MADDPG", 50_000)]
     ),
-    "experiments/fig5.md": [("final", "PP-N3-v0", "IS")],  # the 200,000-step run, Table 1's (TABLE1_STEPS)
+    "experiments/fig5.md": at_200k([("final", "PP-N3-v0", "IS")]),  # the 200,000-step run, Table 1's (TABLE1_STEPS)
     "experiments/fig6.md": at_100k(
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
         + [("final@", "PP-N2-v0", lab, 50_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 50_000)]
