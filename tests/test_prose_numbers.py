@@ -909,7 +909,7 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     assert all(len(v) == 5 for v in took_off.values())
     others = [f"{lab}'s between {took_off[lab][0]:,} and {took_off[lab][-1]:,}" for lab in past if lab != "IS"]
     assert (f"every seed of IS having taken off between {took_off['IS'][0]:,} and {took_off['IS'][-1]:,} steps, "
-            + ", ".join(others[:-1]) + f" and {others[-1]} (the") in bullet
+            + listed_names(others) + " (the") in bullet
     assert pp4.loc["ATOC", "steps"] == 100_000 and f"ATOC gained {pp4.loc['ATOC', 'gain']} over its second half" in bullet
     # the CN N=3 bullet: MADDPG hardly moved after 50,000 steps, the four communication baselines kept rising
     cn = t[t["setting"] == "CN-N3-v0"].set_index("scheme")
@@ -1917,13 +1917,12 @@ def test_the_pp_n4_bullets_quote_is_at_300k_as_its_merged_run_gives_it(short_run
 
 def seeds_phrase(seeds) -> str:
     """"seed 3", "seeds 3 and 4", "seeds 0, 1 and 2": the pages' names for a set of seeds."""
-    seeds = sorted(seeds)
-    return f"seed {seeds[0]}" if len(seeds) == 1 else "seeds " + ", ".join(map(str, seeds[:-1])) + f" and {seeds[-1]}"
+    return ("seed " if len(seeds) == 1 else "seeds ") + listed_names([str(k) for k in sorted(seeds)])
 
 
 def steps_list(steps) -> str:
-    steps = [f"{int(s):,}" for s in steps]
-    return steps[0] if len(steps) == 1 else ", ".join(steps[:-1]) + f" and {steps[-1]}"
+    """Steps as the pages list them: "82,500", "82,500 and 100,000", "82,500, 100,000 and 152,500"."""
+    return listed_names([f"{int(k):,}" for k in steps])
 
 
 def from_the_start_sentences(r, label: str) -> list[str]:
@@ -1948,9 +1947,7 @@ def from_the_start_sentences(r, label: str) -> list[str]:
             f"heuristic; it read {r.at250} at 250,000 steps.", passed, f"its critics' mean $Q$ rose to {q.loc[300_000]:.2f} at 300,000"]
 
 
-PP_N4_FROM_START_RUNS = {lab: f"PP-N4-v0__{folder}__300000steps__seeds0-1-2-3-4__short"
-                         for lab, folder in (("DIAL", "dial"), ("TarMAC", "tarmac"), ("Comm-OA", "comm_oa"), ("ATOC", "atoc"))
-                         if lab in PP_N4_300K_FROM_START}
+PP_N4_FROM_START_RUNS = {lab: f"PP-N4-v0__{FOLDER_SCHEME[lab]}__300000steps__seeds0-1-2-3-4__short" for lab in PP_N4_300K_FROM_START}
 
 
 @pytest.mark.parametrize("label", PP_N4_300K_FROM_START)
