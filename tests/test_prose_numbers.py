@@ -2014,6 +2014,12 @@ def test_the_pp_n4_verdicts_of_the_schemes_trained_from_the_start_to_300k(short_
     assert -lo > margin and hi > margin
     assert all(diff("IS", lab)[1] < 0 < diff("IS", lab)[2] for lab in PP_N4_300K_FROM_START)
     assert diff("IS", "Comm-OA", 200_000)[1] > 0 and all(diff("IS", lab, 200_000)[1] < 0 for lab in ("DIAL", "TarMAC"))
+    # why IS minus Comm-OA excluded zero at 200,000 steps: four late seeds, one still at random actions' level there
+    comm = pp_n4_longest(short_runs, "Comm-OA", PP_N4_FROM_START_RUNS["Comm-OA"])
+    at200 = report.final_per_seed(comm.d[comm.d["step"] <= 200_000], "PP-N4-v0", "Comm-OA")
+    assert sum(k > 135_000 for k in first_past_30(comm.curves).values()) == 4 and abs(at200[1] - ref["random"]) < 0.5
+    assert (f"four of Comm-OA's seeds first passed a return of 30 after 135,000 steps, and its seed 1 was still at random "
+            f"actions' level at 200,000, with a final performance of {at200[1]:.1f})") in text
     # intro.md: "none told apart from another", every pair of the five stored at 300,000 steps
     from itertools import combinations
 
