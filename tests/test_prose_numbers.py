@@ -1947,6 +1947,8 @@ def from_the_start_sentences(r, label: str) -> list[str]:
             f"heuristic; it read {r.at250} at 250,000 steps.", passed, f"its critics' mean $Q$ rose to {q.loc[300_000]:.2f} at 300,000"]
 
 
+#: the dry run's price of each from the start, in hours (the sweep's `--dry-run` before each was started, 2026-12-24/25)
+PP_N4_FROM_START_PRICE_H = {"DIAL": 3.06, "TarMAC": 3.55, "Comm-OA": 2.40, "ATOC": 5.60}
 PP_N4_FROM_START_RUNS = {lab: f"PP-N4-v0__{FOLDER_SCHEME[lab]}__300000steps__seeds0-1-2-3-4__short" for lab in PP_N4_300K_FROM_START}
 
 
@@ -1972,7 +1974,7 @@ def test_the_pp_n4_bullets_quote_each_scheme_trained_from_the_start_to_300k_as_i
     assert (f"its seeds first passing a return of 30 between {min(first.values()):,} and {max(first.values()):,} steps"
             if len(first) == 5 else f"its {seeds_phrase(first)} first passing a return of 30 at {steps_list(first.values())} steps") in fig3
     # its cost row: the dry run's price from the start (the ratios and logged times are the cost-table tests')
-    price = {"DIAL": 3.06, "TarMAC": 3.55, "Comm-OA": 2.40, "ATOC": 5.60}[label]
+    price = PP_N4_FROM_START_PRICE_H[label]
     row = [line for line in (BOOK / "experiments" / "fig3.md").read_text().splitlines()
            if line.startswith(f"| PP $N=4$, 300,000 steps | {label} (from the start, ")]
     assert len(row) == 1 and f" s logged | {price:.2f} h | " in row[0]
@@ -2039,7 +2041,8 @@ def test_the_pp_n4_verdicts_of_the_schemes_trained_from_the_start_to_300k(short_
     assert len(rows) == 6 and rows["budget"].str.startswith("300,000 steps").all() and rows["effect"].str.endswith("(inconclusive)").all()
     assert set(rows[rows["comparison"] == "Comm-OA minus MADDPG"]["#"]) == {1}
     ratios = {}
-    for lab, price in (("DIAL", 3.06), ("TarMAC", 3.55), ("Comm-OA", 2.40)):  # trained from the start: the whole logged time
+    for lab in PP_N4_300K_FROM_START:  # trained from the start: the whole logged time
+        price = PP_N4_FROM_START_PRICE_H[lab]
         g = pp_n4_longest(short_runs, lab, PP_N4_FROM_START_RUNS[lab]).g
         ratios[lab] = g[g["step"] == 300_000]["wall_time_s"].max() / 3600 / price
     assert (f"DIAL 3.0 h, TarMAC 3.6 h, Comm-OA 2.4 h, ATOC 5.7 h; DIAL's took {ratios['DIAL']:.2f}x its price, TarMAC's "
