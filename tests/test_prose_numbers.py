@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 
 from is_core import report
-from is_core.experiments import TABLE1_STEPS, load_results
+from is_core.experiments import TABLE1_STEPS, load_results, mean_ci95
 
 BOOK = Path(__file__).resolve().parents[1] / "book"
 SIX = ("MADDPG", "DIAL", "TarMAC", "Comm-OA", "ATOC", "IS")
@@ -78,6 +78,9 @@ def runs_200k(env: str) -> dict[str, str]:
 
 PP_N2_RUNS_200K = runs_200k("PP-N2-v0")
 PP_N2_MADDPG_200K = PP_N2_RUNS_200K["MADDPG"]
+#: PP N=2's longest run per scheme, its 300,000-step one (all six of AT_300K): the weights book/results keeps, which
+#: the analyses of the beyond-the-paper page replay
+PP_N2_LONGEST = {lab: f"PP-N2-v0__{FOLDER_SCHEME[lab]}__300000steps__seeds0-1-2-3-4__short" for lab in SIX}
 
 
 #: per setting, the schemes stored past 100,000 steps whose plain "final" and "diff" quotes on the pages were written
@@ -103,12 +106,19 @@ def at_100k(quantities: list[tuple]) -> list[tuple]:
 
 #: per setting, the schemes stored at 300,000 steps on PP N=2 and PP N=3 (`short-300k`, continued from their
 #: 200,000-step runs), whose plain "final" and "diff" quotes on the pages were written at 200,000 steps
-AT_300K: dict[str, tuple] = {"PP-N2-v0": (), "PP-N3-v0": ()}
+AT_300K: dict[str, tuple] = {"PP-N2-v0": SIX, "PP-N3-v0": ()}
 
 
 def at_200k(quantities: list[tuple]) -> list[tuple]:
     """A page's quantities written at 200,000 steps, read there for the schemes of :data:`AT_300K`."""
     return at_budget(quantities, AT_300K, 200_000)
+
+
+def upto(df, steps: int):
+    """Each seed's longest run (:func:`report.one_run_per_seed`), its evaluations up to ``steps``: the runs as a page
+    written at ``steps`` read them once longer runs landed."""
+    d = report.one_run_per_seed(df)
+    return d[d["step"] <= steps]
 
 
 def test_at_budget_reads_only_the_longer_schemes_plain_quotes_at_the_budget():
@@ -132,6 +142,10 @@ def listed_names(names) -> str:
 
 
 PP_N2_DIFFS_200K = diffs_200k("PP-N2-v0")
+#: the PP N=2 300,000-step bullet's quotes: each scheme's final performance, each minus MADDPG and IS minus each
+PP_N2_300K_QUOTES = ([("final", "PP-N2-v0", lab) for lab in AT_300K["PP-N2-v0"]]
+                     + [("diff", "PP-N2-v0", a, "MADDPG") for a in AT_300K["PP-N2-v0"] if a != "MADDPG"]
+                     + [("diff", "PP-N2-v0", "IS", b) for b in AT_300K["PP-N2-v0"] if b not in ("IS", "MADDPG")])
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
@@ -146,7 +160,8 @@ TJ_N4_100K = SIX
 #: ("diff@", env, a, b, steps) the same as "final" and "diff" from the evaluations up to ``steps`` only (a run
 #: continued to a longer budget, quoted also at the budget the others reached)
 QUOTED: dict[str, list[tuple]] = {
-    "intro.md": [("final@", "PP-N4-v0", lab, 300_000) for lab in PP_N4_PAST_100K],
+    "intro.md": [("final@", "PP-N4-v0", lab, 300_000) for lab in PP_N4_PAST_100K]
+                + [("final@", "PP-N2-v0", lab, 300_000) for lab in ("ATOC", "IS", "MADDPG")],
     "reproduction.md": at_100k(
         [("final", e, lab) for e in ("PP-N2-v0", "PP-N3-v0", "CN-N3-v0") for lab in SIX]
         + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
@@ -200,7 +215,7 @@ QUOTED: dict[str, list[tuple]] = {
            ("diff", "PP-N4-v0", "IS", "IS (H=7)")] + [("diff@", "PP-N4-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
     ) + at_200k([("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)]
                 + [q for e in FIG6_200K for q in (("final", e, "MADDPG-p"), ("diff", e, "IS", "MADDPG-p"), ("diff", e, "MADDPG-p", "MADDPG"))])
-      + PP_N4_FROM_START_QUOTES,
+      + PP_N4_FROM_START_QUOTES + PP_N2_300K_QUOTES,
     "experiments/fig3.md": at_100k([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
                             + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
@@ -429,12 +444,27 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
         return r0, probability_of_improvement(s0["IS"][:, [e0.index("PP-N4-v0")]], s0["MADDPG"][:, [e0.index("PP-N4-v0")]])
 
     (m0, pm), (b0, pb) = without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K), without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K, PP_N4_IS_300K, PP_N4_IS_200K)
-    assert m0.low > 0.5 > b0.low and over_maddpg.low < 0.5  # the replicate moves the interval's lower end across 0.5
-    assert (f"the probability over MADDPG is {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], its interval just above 0.5, and with both "
-            f"stored replicates {b0.probability:.2f} [{b0.low:.2f}, {b0.high:.2f}], the IQMs the same each time") in bullet
+    assert max(m0.low, b0.low, over_maddpg.low) < 0.5  # "no interval of these three lies above 0.5"
+    # before PP N=2 was scored at 300,000 steps, the replicate moved the interval's lower end across 0.5
+    pre = report.one_run_per_seed(short_runs[~short_runs["run"].isin([PP_N4_MADDPG_300K, PP_N4_MADDPG_200K])])
+    h0, hi0, _ = aggregate_view(pre[(pre["env"] != "PP-N2-v0") | (pre["step"] <= 200_000)], SIX, refs)
+    h = hi0[hi0["baseline"] == "MADDPG"].iloc[0]
+    assert h.low > 0.5
+    assert (f"the probability over MADDPG is {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], and with both "
+            f"stored replicates {b0.probability:.2f} [{b0.low:.2f}, {b0.high:.2f}], the IQMs the same each time: until PP $N=2$ was "
+            f"scored at 300,000 steps, the first of these lay just above 0.5 ({h.probability:.2f} [{h.low:.2f}, {h.high:.2f}])") in bullet
+    assert "with PP $N=2$ scored at 300,000 steps, no interval of these three lies above 0.5." in bullet
+    budgets = {e: min(short_runs[(short_runs["env"] == e) & (short_runs["label"] == lab)]["step"].max() for lab in SIX) for e in used}
+    assert budgets == {"PP-N2-v0": 300_000, "PP-N3-v0": 200_000} | {e: 100_000 for e in used if e not in ("PP-N2-v0", "PP-N3-v0")}
+    assert ("Every setting is scored at the budget all six schemes reached on it: PP $N=2$ at 300,000 steps, PP $N=3$ at 200,000, "
+            "the other four at 100,000.") in bullet
     # the settings scored at 200,000 steps once all six were stored there, one after the other: PP N=2 (the view with it,
     # and PP N=3, cut at 100,000 steps against the view with PP N=3 only cut there), then PP N=3 (against the full view)
     d2 = report.one_run_per_seed(short_runs)
+    d2 = d2[(d2["env"] != "PP-N2-v0") | (d2["step"] <= 200_000)]  # the view before PP N=2 was scored at 300,000 steps
+    iqm_b, imp_b, _ = aggregate_view(d2, SIX, refs)
+    before = imp_b[imp_b["baseline"] == "MADDPG"].iloc[0]
+    scores_b, envs_b = score_matrices(d2, SIX, refs)
 
     def cut_at_100k(*envs):
         return aggregate_view(d2[~d2["env"].isin(envs) | (d2["step"] <= 100_000)], SIX, refs)[:2]
@@ -445,27 +475,37 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     assert (rise > 0).all() and list(rise.sort_values(ascending=False).index[:3]) == ["DIAL", "Comm-OA", "MADDPG"]
     assert rise.idxmin() == "IS" and rise[["DIAL", "Comm-OA", "MADDPG"]].round(2).eq(0.04).all()
     i1, i2 = iqm1.set_index("label")["iqm"], iqm2.set_index("label")["iqm"]
-    k2 = envs.index("PP-N2-v0")
-    assert (f"where they are level (a run of IS beats one of MADDPG in {probability_of_improvement(scores['IS'][:, [k2]], scores['MADDPG'][:, [k2]]):.0%} "
+    k2 = envs_b.index("PP-N2-v0")
+    assert (f"where they are level (a run of IS beats one of MADDPG in {probability_of_improvement(scores_b['IS'][:, [k2]], scores_b['MADDPG'][:, [k2]]):.0%} "
             f"of the pairs), took the probability over MADDPG from {r1.probability:.2f} [{r1.low:.2f}, {r1.high:.2f}] to {r2.probability:.2f} "
             f"[{r2.low:.2f}, {r2.high:.2f}] and raised every IQM, DIAL's, Comm-OA's and MADDPG's by about 0.04 (from "
             + ", ".join(f"{i1[k]:.3f} to {i2[k]:.3f}" for k in ("DIAL", "Comm-OA", "MADDPG"))
             + f") and IS's least (from {i1['IS']:.3f} to {i2['IS']:.3f})") in bullet
-    assert list(iqm1["label"]) == list(iqm2["label"]) == list(iqm["label"]) == list(SIX)
-    k3, r3 = envs.index("PP-N3-v0"), imp.set_index("baseline")
-    rise3 = iqm.set_index("label")["iqm"] - i2
-    assert [f"{over_maddpg[k]:.2f}" for k in ("probability", "low", "high")] == [f"{r2[k]:.2f}" for k in ("probability", "low", "high")]  # "left ... at"
+    assert list(iqm1["label"]) == list(iqm2["label"]) == list(iqm_b["label"]) == list(iqm["label"]) == list(SIX)
+    k3, r3, ib = envs.index("PP-N3-v0"), imp_b.set_index("baseline"), iqm_b.set_index("label")["iqm"]
+    rise3 = ib - i2
+    assert [f"{before[k]:.2f}" for k in ("probability", "low", "high")] == [f"{r2[k]:.2f}" for k in ("probability", "low", "high")]  # "left ... at"
     assert (f"PP $N=3$ scored at 200,000 steps, once ATOC was stored there too, where IS is ahead of MADDPG (a run of IS beats one of MADDPG in "
             f"{probability_of_improvement(scores['IS'][:, [k3]], scores['MADDPG'][:, [k3]]):.0%} of the pairs), left the probability over MADDPG at "
-            f"{over_maddpg.probability:.2f} [{over_maddpg.low:.2f}, {over_maddpg.high:.2f}], raised every IQM by {rise3.min():.2f} to {rise3.max():.2f}, ATOC's most (from "
-            f"{i2['ATOC']:.3f} to {iqm.set_index('label')['iqm']['ATOC']:.3f}) and DIAL's least (from {i2['DIAL']:.3f} to "
-            f"{iqm.set_index('label')['iqm']['DIAL']:.3f}), and took IS's probability of beating ATOC from "
+            f"{before.probability:.2f} [{before.low:.2f}, {before.high:.2f}], raised every IQM by {rise3.min():.2f} to {rise3.max():.2f}, ATOC's most (from "
+            f"{i2['ATOC']:.3f} to {ib['ATOC']:.3f}) and DIAL's least (from {i2['DIAL']:.3f} to "
+            f"{ib['DIAL']:.3f}), and took IS's probability of beating ATOC from "
             f"{imp2.set_index('baseline').loc['ATOC', 'probability']:.2f} to {r3.loc['ATOC', 'probability']:.2f}.") in bullet
     assert rise3.idxmax() == "ATOC" and rise3.idxmin() == "DIAL"
+    # then PP N=2 scored at 300,000 steps, once all six were stored there (against the view with it at 200,000)
+    rise2 = iqm.set_index("label")["iqm"] - ib
+    p2 = probability_of_improvement(scores["IS"][:, [envs.index("PP-N2-v0")]], scores["MADDPG"][:, [envs.index("PP-N2-v0")]])
+    assert (f"PP $N=2$ scored at 300,000 steps, once all six were stored there, where they are still level (a run of IS beats one of "
+            f"MADDPG in {p2:.0%} of the pairs), took the probability over MADDPG from {before.probability:.2f} [{before.low:.2f}, "
+            f"{before.high:.2f}] to {over_maddpg.probability:.2f} [{over_maddpg.low:.2f}, {over_maddpg.high:.2f}] and moved no IQM by "
+            f"more than {rise2.abs().max():.3f}.") in bullet
+    assert (f"across settings IS is not told apart from MADDPG by this measure ({over_maddpg.probability:.2f} [{over_maddpg.low:.2f}, "
+            f"{over_maddpg.high:.2f}])") in bullet
     assert f"{pm:.0%} with MADDPG's stored replicate)" in bullet
     assert f"none of whose seeds had taken off, {pb:.0%}; so" in bullet
-    assert (imp["low"] < 0.5).all() and (imp["high"] > 0.5).all() and "none of the five intervals excludes 0.5, ATOC's reaching 0.53)" in bullet
-    assert f"{imp.set_index('baseline').loc['ATOC', 'high']:.2f}" == "0.53"
+    atoc_high = imp.set_index("baseline").loc["ATOC", "high"]
+    assert (imp["low"] < 0.5).all() and (imp["high"] > 0.5).all() and atoc_high == imp["high"].min()
+    assert f"none of the five intervals excludes 0.5, ATOC's reaching {atoc_high:.2f})" in bullet
     assert f"it was {probability_of_improvement(at50['IS'], at50['MADDPG']):.0%}, and with the stored replicate" in bullet
 
 
@@ -856,11 +896,17 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
     bullet = next(line for line in text.splitlines() if line.startswith("- **Are the curves still rising?**"))
     for env, name in (("PP-N2-v0", "PP $N=2$"), ("PP-N3-v0", "PP $N=3$")):
         labels = list(AT_200K[env])
-        t2 = t.set_index(["setting", "scheme"]).loc[env]
+        t2 = trend_table(short_runs[short_runs["run"].isin(list(runs_200k(env).values()))], envs=[env]).set_index("scheme")
         assert (t2.loc[labels, "steps"] == 200_000).all() and (t2.loc[labels, "trend"] == "rising").all()
         halves = "the second halves of those runs" if len(labels) > 1 else "the second half of that run"
         assert (f"{name}'s {' and '.join(labels)}, stored at 200,000 steps too, rose by "
                 f"{' and '.join(t2.loc[labels, 'gain'])} over {halves}") in bullet
+        longer = list(AT_300K[env])  # their longest runs, continued to 300,000 steps
+        if longer:
+            t3 = t.set_index(["setting", "scheme"]).loc[env]
+            assert (t3.loc[longer, "steps"] == 300_000).all() and (t3.loc[longer, "trend"] == "rising").all()
+            assert (f"{name}'s {listed_names(longer)}, stored at 300,000 steps too, rose by "
+                    f"{listed_names(list(t3.loc[longer, 'gain']))} over the second halves of those runs") in bullet
     # PP N=2 and N=3 read at 100,000 steps: each seed from its longest run, cut there (a 200,000-step run's first half)
     pp23 = short_runs["env"].isin(list(AT_200K))
     d23 = report.one_run_per_seed(short_runs[pp23])
@@ -885,7 +931,7 @@ def test_the_reproduction_page_says_which_curves_are_still_rising(short_runs):
         d2[d2["step"] <= 50_000], "PP-N2-v0", "MADDPG").mean()
     assert 2.5 < tripled < 3.0, f"MADDPG on PP N=2 grew {tripled:.2f}x from 50,000 to 100,000 steps ('nearly tripled')"
     assert f"every scheme gained from {lo2['gain']} (DIAL) to {hi2['gain']} (MADDPG, which nearly tripled)" in text
-    assert (f"PP $N=2$'s, read at 100,000 steps (the schemes stored at 200,000 steps too from the first half of those runs, on both panels), "
+    assert (f"PP $N=2$'s, read at 100,000 steps (each scheme from the first 100,000 steps of its longest run, on both panels), "
             f"rose by {listed} over their second half, ") in bullet
     tj = t[t["setting"].isin(["TJ-N3-v0", "TJ-N4-v0"])]
     assert len(tj) == 12 and (tj["trend"] == "flat or undecided").all()
@@ -989,6 +1035,41 @@ def assert_repeats_stored(longer: str, shorter: str) -> None:
     pd.testing.assert_frame_equal(new[new["step"] <= old["step"].max()][cols].reset_index(drop=True), old[cols].reset_index(drop=True))
 
 
+#: `sweep fig3-pp-n2 --profile short-300k --dry-run` on 2026-12-25 (4.01 h in all): MADDPG from the start, the others
+#: from their 200,000-step checkpoints
+PP_N2_300K_PRICE_H = {"MADDPG": 1.10, "DIAL": 0.45, "TarMAC": 0.53, "Comm-OA": 0.36, "ATOC": 0.83, "IS": 0.75}
+
+
+def test_the_reproduction_page_quotes_what_pp_n2s_300k_runs_cost_in_all():
+    """The "Not yet stored" bullet: PP N=2's six 300,000-step runs' training wall and CPU time past the runs they continued
+    (MADDPG's from the start), summed from their logs, against the dry run's total (4.01 h, its per-run prices summed to
+    rounding)."""
+    total = 4.01
+    assert abs(sum(PP_N2_300K_PRICE_H.values()) - total) <= 0.01
+    start = {lab: None if lab == "MADDPG" else 200_000 for lab in SIX}
+    wall, cpu = (sum(sum(_logged_per_process("PP-N2-v0", 300_000, lab, start[lab], c)) for lab in SIX)
+                 for c in ("wall_time_s", "cpu_time_s"))
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert (f"they logged {wall:,.0f} s of training wall time and {cpu:,.0f} s of CPU time, against the dry run's {total:.2f} h "
+            f"({wall / 3600 / total:.2f}x and {cpu / 3600 / total:.2f}x;") in text
+
+
+@pytest.mark.parametrize("label", AT_300K["PP-N2-v0"])
+def test_pp_n2s_300k_runs_repeat_their_200k_runs_and_the_cost_table_says_how_each_was_trained(label):
+    """Each PP N=2 run stored at 300,000 steps repeats every logged number of the stored 200,000-step run over its first
+    200,000 steps, all five seeds (MADDPG trained from the start, the others continued from their checkpoints), and the
+    fig3 cost table has its row, saying which it was and that it repeats."""
+    run, stored = PP_N2_LONGEST[label], PP_N2_RUNS_200K[label]
+    assert_repeats_stored(run, stored)
+    text = (BOOK / "experiments" / "fig3.md").read_text()
+    how = "from the start" if label == "MADDPG" else "continued from 200,000"
+    budget = "300,000 steps" if label == "MADDPG" else "to 300,000 steps"
+    row = next(line for line in text.splitlines() if line.startswith(f"| PP $N=2$, {budget} | {label} ("))
+    assert f"| {label} ({how}, 2026-12-25" in row and "`short-300k`" in row
+    assert f" | {PP_N2_300K_PRICE_H[label]:.2f} h | " in row  # the dry run's price, which the cost-table tests hold it to
+    assert row.endswith("its first 200,000 steps repeat the stored 200,000-step run bit for bit, all five seeds |")
+
+
 def _same_numbers(a, b) -> bool:
     m = a.merge(b, on=["seed", "step"], suffixes=("", "_b"))
     return len(m) == len(a) and all((m[c].fillna(0) == m[c + "_b"].fillna(0)).all() for c in LOGGED)
@@ -1028,13 +1109,14 @@ def test_the_rerun_page_quotes_the_retrains_with_torchs_kernels_at_avx2(folder, 
 
 
 def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_the_short_recipes_is_on_pp_n4_and_pp_n2():
-    """book/beyond_the_paper.md: PP N=4's IS at 300,000 steps and PP N=2's at 100,000 replayed with each message ablation
+    """book/beyond_the_paper.md: PP N=4's and PP N=2's IS at 300,000 steps replayed with each message ablation
     (5 evaluation episodes per seed, the computed reproduction page's), as is_core.analysis gives them: the intact return,
-    each drop with its 95% interval, which intervals exclude zero, and the verdict the claim row gives."""
+    each drop with its 95% interval, which intervals exclude zero, and the verdict the claim row gives (it holds on
+    PP N=4 and is not shown on PP N=2, where zeroing's interval reaches below zero)."""
     from is_core import analysis
     from is_core.report import beyond_paper_table
 
-    runs = [PP_N4_IS_300K, PP_N2_RUNS_200K["IS"]]
+    runs = [PP_N4_IS_300K, PP_N2_LONGEST["IS"]]
     ablation = analysis.ablation_summary(analysis.message_ablation(BOOK / "results", runs, 5))
     text = " ".join((BOOK / "beyond_the_paper.md").read_text().split())
     pp4 = ablation[ablation["env"] == "PP-N4-v0"].set_index("variant")
@@ -1048,21 +1130,24 @@ def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_the_short_rec
     repro = " ".join((BOOK / "reproduction.md").read_text().split())
     assert (f"the 300,000-step run loses {r['zeroed'].replace('(', '(interval ')}) of an intact {pp4['intact'].iloc[0]:.1f}") in repro
     pp2 = ablation[(ablation["env"] == "PP-N2-v0") & (ablation["variant"] == "zeroed")].iloc[0]
-    assert (f"on PP $N=2$ at 200,000 steps (a drop of {pp2['drop']:.1f}, interval {pp2['low']:.1f} to {pp2['high']:.1f}, from "
-            f"{pp2['intact']:.1f})") in text
+    assert pp2["low"] < 0 < pp2["drop"]
+    assert (f"it is *not shown* for the `short` recipe's IS on PP $N=2$ at 300,000 steps (a drop of {pp2['drop']:.1f}, interval "
+            f"{pp2['low']:.1f} to {pp2['high']:.1f}, from {pp2['intact']:.1f}), where it held at 200,000 steps") in text
     rows = beyond_paper_table(ablation).set_index("claim")["verdict"]
-    assert rows.to_dict() == {f"IS's receivers use the messages on {e} (zeroing them costs return)": "holds" for e in ("PP-N4-v0", "PP-N2-v0")}
+    assert rows.to_dict() == {f"IS's receivers use the messages on {e} (zeroing them costs return)": v
+                              for e, v in (("PP-N4-v0", "holds"), ("PP-N2-v0", "not shown"))}
 
 
-def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_pp_n2s_200k_runs_and_the_authors_and_paper_presets(short_runs):
-    """book/beyond_the_paper.md's PP N=2 bullets: the five communicating schemes' 200,000-step runs and IS's `authors` and
+def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_pp_n2s_300k_runs_and_the_authors_and_paper_presets(short_runs):
+    """book/beyond_the_paper.md's PP N=2 bullets: the five communicating schemes' 300,000-step runs and IS's `authors` and
     `paper` preset runs at 100,000 steps, replayed with their messages zeroed and shuffled, 10 evaluation episodes per seed
-    (the message ablation notebook's), and the reading that none of the five is told apart from MADDPG there."""
+    (the message ablation notebook's): zeroing costs DIAL, Comm-OA and ATOC return, TarMAC's and IS's drops are not told
+    apart from zero; and the reading that none of the five is told apart from MADDPG there."""
     from is_core import analysis
 
-    comm = [lab for lab in PP_N2_200K if lab != "MADDPG"]
+    comm = [lab for lab in SIX if lab != "MADDPG"]
     presets = {"authors": "PP-N2-v0__is-H5__100000steps__seeds0-1-2__authors", "paper": "PP-N2-v0__is-H5__100000steps__seeds0-1-2"}
-    a = analysis.ablation_summary(analysis.message_ablation(BOOK / "results", [PP_N2_RUNS_200K[x] for x in comm] + list(presets.values()), 10))
+    a = analysis.ablation_summary(analysis.message_ablation(BOOK / "results", [PP_N2_LONGEST[x] for x in comm] + list(presets.values()), 10))
     a["scheme"] = a["label"].str.split(" (", regex=False).str[0] + a["label"].str.extract(r"\((\w+), ")[0].map(lambda r: "" if r == "short" else f"@{r}")
     a = a.set_index(["scheme", "variant"])
     text = " ".join((BOOK / "beyond_the_paper.md").read_text().split())
@@ -1071,17 +1156,24 @@ def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_pp_n2s_200k_r
         x = a.loc[(k, v)]
         return f"{x['drop']:.1f} ({x['low']:.1f} to {x['high']:.1f})"
 
-    zeroed = ", ".join(f"{k} {drop(k, 'zeroed').replace('(', '(interval ', k == 'DIAL')} of {'an intact ' if k == 'DIAL' else ''}"
-                       f"{a.loc[(k, 'zeroed'), 'intact']:.1f}" for k in ("DIAL", "Comm-OA", "TarMAC", "ATOC"))
-    assert f"Zeroing them costs {zeroed} and IS {drop('IS', 'zeroed')} of {a.loc[('IS', 'zeroed'), 'intact']:.1f}, the least of the five" in text
+    def of(k):
+        return f"of {a.loc[(k, 'zeroed'), 'intact']:.1f}"
+
     z = a.xs("zeroed", level="variant")
-    assert z.loc[comm, "low"].gt(0).all() and z.loc[comm, "drop"].idxmin() == "IS"
+    assert z.loc[comm, "low"].gt(0).to_dict() == {"DIAL": True, "TarMAC": False, "Comm-OA": True, "ATOC": True, "IS": False}
+    assert z.loc[comm, "drop"].idxmin() == "IS"
+    assert (f"zeroing the messages costs DIAL {drop('DIAL', 'zeroed').replace('(', '(interval ')} {of('DIAL').replace('of ', 'of an intact ')}, "
+            f"Comm-OA {drop('Comm-OA', 'zeroed')} {of('Comm-OA')} and ATOC {drop('ATOC', 'zeroed')} {of('ATOC')}, while TarMAC's drop, "
+            f"{drop('TarMAC', 'zeroed')} {of('TarMAC')}, and IS's, {drop('IS', 'zeroed')} {of('IS')}, the least of the five, are not told "
+            f"apart from zero;") in text
     assert (f"shuffling them between senders costs DIAL {drop('DIAL', 'shuffled')}, Comm-OA {drop('Comm-OA', 'shuffled')}, "
             f"ATOC {drop('ATOC', 'shuffled')} and IS {drop('IS', 'shuffled')}, and TarMAC exactly nothing") in text
     assert a.loc[[(k, "shuffled") for k in ("DIAL", "Comm-OA", "ATOC", "IS")], "low"].gt(0).all()
     assert (a.loc[("TarMAC", "shuffled"), ["drop", "low", "high"]] == 0).all()
+    assert a.loc[("IS", "shuffled"), "drop"] > a.loc[("IS", "zeroed"), "drop"]  # "losing less to silence than to messages from the wrong sender"
+    assert {report.final_pair(short_runs, "PP-N2-v0", k, "MADDPG")[2] for k in comm} == {300_000}
     diffs = [report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", k, "MADDPG")[:2]) for k in comm]
-    assert all(lo < 0 < hi for _, lo, hi in diffs) and "none of the five is told apart from MADDPG" in text
+    assert all(lo < 0 < hi for _, lo, hi in diffs) and "None of the five is told apart from MADDPG, which sends no messages, at 300,000 steps" in text
     for p, (intact, zl, zh) in {"authors": ("10.1", "0.6", "10.8"), "paper": ("6.0", "-2.0", "3.0")}.items():
         x = a.loc[(f"IS@{p}", "zeroed")]
         assert (f"{x['intact']:.1f}", f"{x['low']:.1f}", f"{x['high']:.1f}") == (intact, zl, zh)
@@ -1095,7 +1187,7 @@ def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_s
     whose weights are stored (the imagination notebook's own functions, 10 episodes per seed)."""
     from is_core import analysis
 
-    runs = {"PP N=2": PP_N2_RUNS_200K["IS"],
+    runs = {"PP N=2": PP_N2_LONGEST["IS"],
             "PP N=3": TABLE1_IS["PP-N3-v0"], "PO": TABLE1_IS["PP-N3-PO-v0"]}
     assert set(runs.values()) <= set(analysis.stored_runs(BOOK / "results", ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"], ("is",)))
     acc, att = analysis.imagination_study(BOOK / "results", list(runs.values()), 10)
@@ -1123,10 +1215,9 @@ def test_the_beyond_the_paper_page_quotes_the_short_recipes_imagination_as_the_s
         one = steps[steps["run"] == r].set_index("k")
         assert one["attention"].idxmin() == 4 and one["observation_ratio"].idxmax() == 4, r
     far = [f"{check.loc[runs[k], 'farthest_attention']:.3f}" for k in runs]
+    assert [c["best_predicted_k"] for c in (n2, n3, po)] == [1, 1, 1]
     assert (f"the most attended step is $k=0$ on all three, the farthest, $k=4$, the least attended ({far[0]}, {far[1]} and "
-            f"{far[2]} of weight) and the worst predicted, and the best predicted is $k={n2['best_predicted_k']}$ (PP $N=2$) "
-            f"and $k={n3['best_predicted_k']}$ (PP $N=3$, both cases)") in text
-    assert n3["best_predicted_k"] == po["best_predicted_k"]
+            f"{far[2]} of weight) and the worst predicted, and the best predicted is $k=1$ on all three") in text
 
 
 def test_the_aggregate_bullet_says_where_is_minus_maddpg_excludes_zero(short_runs):
@@ -1302,8 +1393,22 @@ def test_the_reproduction_pages_opening_names_every_run_stored_at_200k(short_run
             "on PP $N=2$ and on PP $N=3$, MADDPG and IS on PP $N=4$ and Table 1's IS and MADDPG partially observable") in text
 
 
+def test_the_reproduction_pages_opening_names_every_run_stored_at_300k(short_runs):
+    """The opening list of book/reproduction.md names the runs of Fig. 3's schemes stored at 300,000 steps (PP N=4's
+    five and PP N=2's six), and how each was trained: a run landed there without the list being rewritten fails here."""
+    ends = short_runs[short_runs["label"].isin(SIX)].groupby(["run", "env", "label"])["step"].max().reset_index()
+    at300 = {(r.env, r.label) for r in ends[ends["step"] == 300_000].itertuples()}
+    assert at300 == {("PP-N4-v0", lab) for lab in PP_N4_PAST_100K} | {("PP-N2-v0", lab) for lab in AT_300K["PP-N2-v0"]}
+    assert AT_300K["PP-N2-v0"] == SIX
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert ("at 300,000 steps (`short-300k`) MADDPG and IS on PP $N=4$, continued, and DIAL, TarMAC and Comm-OA there, trained "
+            "from the start, and all six schemes of PP $N=2$, MADDPG trained from the start and the other five continued from "
+            "their 200,000-step runs)") in text
+
+
 def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
-    """The "Seeds that would decide" bullet: report.seeds_to_decide on each quoted comparison at 200,000 steps, and its
+    """The "Seeds that would decide" bullet: report.seeds_to_decide on each quoted comparison at the budget both of its
+    schemes reached (PP N=3's at 200,000 steps, PP N=2's at 300,000 but IS minus MADDPG-p, at 200,000), and its
     reading (the claim 7 and claim 6 comparisons it names need hundreds of seeds, far past any budget here)."""
     n = {(env, a, b): report.seeds_to_decide(*report.final_pair(short_runs, env, a, b)[:2])
          for env, pairs in {"PP-N3-v0": [("IS", x) for x in ("TarMAC", "DIAL", "Comm-OA", "ATOC")]
@@ -1311,18 +1416,28 @@ def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
                             + [("IS", "MADDPG-p")],
                             "PP-N2-v0": [("IS", x) for x in ("MADDPG-p", "ATOC", "DIAL", "TarMAC", "Comm-OA", "MADDPG")]}.items()
          for a, b in pairs}
-    assert {report.final_pair(short_runs, env, a, b)[2] for env, a, b in n} == {200_000}
+    # PP N=3 at 200,000 steps; PP N=2 at 300,000, but against MADDPG-p, stored at 200,000 steps only
+    assert {(env, a, b): report.final_pair(short_runs, env, a, b)[2] for env, a, b in n} == {
+        k: 300_000 if k[0] == "PP-N2-v0" and k[2] != "MADDPG-p" else 200_000 for k in n}
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     p3, p2 = (lambda *k: n[("PP-N3-v0", *k)]), (lambda *k: n[("PP-N2-v0", *k)])
+    at200 = {b: report.seeds_to_decide(*report.final_pair(upto(short_runs, 200_000), "PP-N2-v0", "IS", b)[:2])
+             for b in ("ATOC", "DIAL", "TarMAC", "Comm-OA", "MADDPG")}
     assert (f"on PP $N=3$ at 200,000 steps, for IS minus TarMAC {p3('IS', 'TarMAC')}, minus DIAL {p3('IS', 'DIAL')}, minus Comm-OA "
             f"{p3('IS', 'Comm-OA')} and minus ATOC {p3('IS', 'ATOC')} (claim 7), and for TarMAC, DIAL and Comm-OA minus MADDPG "
             f"{p3('TarMAC', 'MADDPG')}, {p3('DIAL', 'MADDPG')} and {p3('Comm-OA', 'MADDPG')} (claims 3, 2 and 1's part there; ATOC and "
             f"IS minus MADDPG, whose intervals exclude zero with 5, give {p3('ATOC', 'MADDPG')} and {p3('IS', 'MADDPG')}), and for IS minus MADDPG-p "
-            f"{p3('IS', 'MADDPG-p')} (claim 22); on PP $N=2$ at "
-            f"200,000 steps, for IS minus MADDPG-p {p2('IS', 'MADDPG-p')} (claim 21, on the side opposite the paper's), minus ATOC "
-            f"{p2('IS', 'ATOC')}, minus DIAL {p2('IS', 'DIAL')}, minus TarMAC {p2('IS', 'TarMAC')}, minus Comm-OA {p2('IS', 'Comm-OA')} "
-            f"and minus MADDPG {p2('IS', 'MADDPG')}.") in text
-    assert min(p3("IS", "ATOC"), p3("IS", "Comm-OA"), p2("IS", "Comm-OA"), p2("IS", "MADDPG")) > 100
+            f"{p3('IS', 'MADDPG-p')} (claim 22); on PP $N=2$, for IS minus MADDPG-p {p2('IS', 'MADDPG-p')} at 200,000 steps, where "
+            f"MADDPG-p stops (claim 21, on the side opposite the paper's), and at 300,000 steps for IS minus ATOC {p2('IS', 'ATOC')}, "
+            f"minus DIAL {p2('IS', 'DIAL')}, minus TarMAC {p2('IS', 'TarMAC')}, minus Comm-OA {p2('IS', 'Comm-OA')} and minus MADDPG "
+            f"more than 1,000 (at 200,000 steps these were " + ", ".join(str(at200[b]) for b in ("ATOC", "DIAL", "TarMAC", "Comm-OA"))
+            + f" and {at200['MADDPG']}).") in text
+    assert p2("IS", "MADDPG") is None  # past report.seeds_to_decide's 1,000
+    assert min(p3("IS", "ATOC"), p3("IS", "Comm-OA"), p2("IS", "DIAL")) > 100
+    means = {lab: report.final_per_seed(short_runs, "PP-N2-v0", lab).mean() for lab in ("IS", "ATOC", "MADDPG-p")}
+    assert means["IS"] < means["ATOC"] and means["IS"] > means["MADDPG-p"]  # IS's 300,000-step mean, above MADDPG-p's 200,000-step one
+    assert report.final_per_seed(upto(short_runs, 200_000), "PP-N2-v0", "IS").mean() < means["MADDPG-p"]
+    assert "(and on PP $N=2$ its mean is below ATOC's at 300,000 steps and MADDPG-p's at 200,000)" in text
     assert report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", "IS", "MADDPG-p")[:2])[0] < 0
 
 
@@ -1432,6 +1547,7 @@ def test_the_fig6_pages_quote_pp_n2s_200k_maddpg_p_run(short_runs):
 
     run = "PP-N2-v0__maddpg_p-H5__200000steps__seeds0-1-2-3-4__short"
     labels = SIX + ("MADDPG-p",)
+    short_runs = upto(short_runs, 200_000)  # the schemes of AT_300K read where MADDPG-p stops
     means = {lab: report.final_per_seed(short_runs, "PP-N2-v0", lab).mean() for lab in labels}
     assert max(means, key=means.get) == "MADDPG-p" and sorted(means.values())[-2] == means["ATOC"]
     assert {report.final_pair(short_runs, "PP-N2-v0", "MADDPG-p", b)[2] for b in SIX} == {200_000}
@@ -2254,6 +2370,7 @@ def test_the_pp_n2_200k_bullet_ranks_the_six_as_the_stored_runs_do(short_runs):
     interval contains zero" over the nine differences the bullet quotes."""
     from is_core.train import reference_returns
 
+    short_runs = upto(short_runs, 200_000)  # the bullet's budget, the schemes of AT_300K read there
     means = {lab: report.final_per_seed(short_runs, "PP-N2-v0", lab).mean() for lab in PP_N2_200K}
     order = sorted(means, key=means.get, reverse=True)
     assert order[:2] == ["ATOC", "IS"] and means["ATOC"] > reference_returns("PP-N2-v0")["heuristic"]
@@ -2263,16 +2380,62 @@ def test_the_pp_n2_200k_bullet_ranks_the_six_as_the_stored_runs_do(short_runs):
     assert "at twice the budget every interval contains zero, ATOC has the highest mean, above the heuristic's, and IS the second," in text
 
 
-def test_the_fig3_pages_third_figure_draws_pp_n2_and_n3_at_200k(short_runs):
-    """fig3.md's sentence on the third figure (each scheme at its longest run): all six schemes of PP N=2 and PP N=3 at
-    200,000 steps, where every difference the rule makes on the two (each scheme minus MADDPG, IS minus each) is
+def test_the_pp_n2_300k_bullet_quotes_all_six_and_their_verdicts(short_runs):
+    """book/reproduction.md's PP N=2 300,000-step bullet: all six with their seeds' final performances and where they
+    were at 200,000 steps, every mean above the heuristic (and the intervals of ATOC, MADDPG, IS and TarMAC), ATOC the
+    highest mean and IS the second, every difference the rule makes there containing zero (Comm-OA's likeness wider than
+    its margin), and IS's seeds at 200,000 and 300,000 steps beside the authors' one seed (45 and 92)."""
+    from is_core.train import reference_returns
+
+    assert AT_300K["PP-N2-v0"] == SIX
+    text = (BOOK / "reproduction.md").read_text()
+    bullet = next(line for line in text.splitlines() if line.startswith("  - *At 300,000 steps all six are past the heuristic.*"))
+    heuristic = reference_returns("PP-N2-v0")["heuristic"]
+    x = {lab: report.final_per_seed(short_runs, "PP-N2-v0", lab) for lab in SIX}
+    assert {report.final_pair(short_runs, "PP-N2-v0", lab, "MADDPG")[2] for lab in SIX[1:]} == {300_000}
+    for lab, v in x.items():
+        at200 = quoted_values(short_runs, ("final@", "PP-N2-v0", lab, 200_000))[0].mean()
+        lead = "MADDPG ends at" if lab == "MADDPG" else f"{lab} at"
+        seeds = ", ".join(f"{s:.1f}" for s in v[:-1]) + f" and {v[-1]:.1f}"
+        assert f"{lead} {report.quote(v)} ({'final performance ' if lab == 'MADDPG' else ''}{seeds}), up from {at200:.1f}" in bullet
+    assert all(v.mean() > heuristic for v in x.values()) and f"every mean above the heuristic's {heuristic:.1f}" in bullet
+    above = [lab for lab in ("ATOC", "MADDPG", "IS", "TarMAC", "DIAL", "Comm-OA") if mean_ci95(list(x[lab]))[1] > heuristic]
+    assert above == ["ATOC", "MADDPG", "IS", "TarMAC"] and "(ATOC's, MADDPG's, IS's and TarMAC's intervals too)" in bullet
+    order = sorted(x, key=lambda lab: x[lab].mean(), reverse=True)
+    assert order[:2] == ["ATOC", "IS"] and "ATOC has the highest mean and IS the second" in bullet
+    diffs = [report.difference_ci(*quoted_values(short_runs, q)) for q in PP_N2_300K_QUOTES if q[0] == "diff"]
+    assert len(diffs) == 9 and all(lo < 0 < hi for _, lo, hi in diffs) and "every interval contains zero" in bullet
+    from itertools import combinations
+
+    apart = [(a, b) for a, b in combinations(SIX, 2)
+             if not (lambda ci: ci[1] < 0 < ci[2])(report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", a, b)[:2]))]
+    assert apart == [("TarMAC", "ATOC")]  # the one pair of the fifteen told apart, a pair no claim compares
+    atoc_tarmac = quoted_text(short_runs, ("diff", "PP-N2-v0", "ATOC", "TarMAC"))
+    assert f"(of the pairs the rule does not compare, ATOC minus TarMAC, {atoc_tarmac}, is the one whose interval excludes it)" in bullet
+    _, lo, hi = report.difference_ci(*quoted_values(short_runs, ("diff", "PP-N2-v0", "Comm-OA", "MADDPG")))
+    margin = report.margin_of("PP-N2-v0", {"PP-N2-v0": reference_returns("PP-N2-v0")})
+    assert (hi - lo) / 2 > margin and f"its interval far wider than the margin of $\\pm {margin:.1f}$" in bullet
+    d = report.one_run_per_seed(short_runs[(short_runs["env"] == "PP-N2-v0") & (short_runs["label"] == "IS")])
+    at = {st: d[d["step"] == st]["eval_return"] for st in (200_000, 300_000)}
+    assert len(at[300_000]) == 5 and at[300_000].min() > 92 > 45 < at[200_000].min()
+    assert (f"evaluated at {at[200_000].min():.1f} to {at[200_000].max():.1f} at 200,000 steps and at {at[300_000].min():.1f} to "
+            f"{at[300_000].max():.1f} at 300,000 (one evaluation each, as theirs is)") in bullet
+    assert "test return of 45 at 200,000 steps and 92 at 300,000" in bullet
+    verdicts = next(line for line in text.splitlines() if line.startswith("  - *Verdicts, at 300,000 steps.*"))
+    assert "Every comparison the rule makes on this setting stays *inconclusive*" in verdicts
+
+
+def test_the_fig3_pages_third_figure_draws_pp_n2_at_300k_and_pp_n3_at_200k(short_runs):
+    """fig3.md's sentence on the third figure (each scheme at its longest run): all six schemes of PP N=2 at 300,000 steps
+    and of PP N=3 at 200,000, where every difference the rule makes on each (each scheme minus MADDPG, IS minus each) is
     judged, as read from the stored runs."""
-    assert AT_200K["PP-N2-v0"] == AT_200K["PP-N3-v0"] == SIX
+    assert AT_300K["PP-N2-v0"] == AT_200K["PP-N3-v0"] == SIX and not AT_300K["PP-N3-v0"]
     text = " ".join((BOOK / "experiments" / "fig3.md").read_text().split())
-    assert "on PP $N=2$ all six schemes at 200,000 steps, on PP $N=3$ all six schemes at 200,000 steps," in text
+    assert "on PP $N=2$ all six schemes at 300,000 steps, on PP $N=3$ all six schemes at 200,000 steps," in text
     pairs = [(a, "MADDPG") for a in SIX if a != "MADDPG"] + [("IS", b) for b in SIX if b not in ("IS", "MADDPG")]
-    assert {report.final_pair(short_runs, env, *pair)[2] for env in AT_200K for pair in pairs} == {200_000}
-    assert "(on PP $N=2$ and PP $N=3$ 200,000;" in text
+    assert {env: {report.final_pair(short_runs, env, *pair)[2] for pair in pairs} for env in AT_200K} == {
+        "PP-N2-v0": {300_000}, "PP-N3-v0": {200_000}}
+    assert "(on PP $N=2$ 300,000, on PP $N=3$ 200,000;" in text
 
 
 def test_the_pp_n3_200k_bullet_quotes_all_six_and_their_verdicts(short_runs):
