@@ -2421,6 +2421,12 @@ def test_the_pp_n2_300k_bullet_quotes_all_six_and_their_verdicts(short_runs):
     assert (f"evaluated at {at[200_000].min():.1f} to {at[200_000].max():.1f} at 200,000 steps and at {at[300_000].min():.1f} to "
             f"{at[300_000].max():.1f} at 300,000 (one evaluation each, as theirs is)") in bullet
     assert "test return of 45 at 200,000 steps and 92 at 300,000" in bullet
+    assert at[200_000].min() - 45 > at[300_000].max() - 92  # "by less than at 200,000"
+    short = " ".join((BOOK / "short_budget.md").read_text().split())
+    assert (f"`short`'s IS evaluates at {at[200_000].min():.1f} to {at[200_000].max():.1f} on its five seeds at 200,000 steps and at "
+            f"{at[300_000].min():.1f} to {at[300_000].max():.1f} at 300,000, where that seed of theirs is at 92, and ends at "
+            f"{report.quote(x['IS'])}, above the heuristic's {heuristic:.1f}: still ahead of the authors' code at 300,000 steps, by less "
+            f"than at 200,000.") in short
     verdicts = next(line for line in text.splitlines() if line.startswith("  - *Verdicts, at 300,000 steps.*"))
     assert "Every comparison the rule makes on this setting stays *inconclusive*" in verdicts
 
