@@ -104,8 +104,9 @@ def at_100k(quantities: list[tuple]) -> list[tuple]:
     return at_budget(quantities, READ_AT_100K, 100_000)
 
 
-#: per setting, the schemes stored at 300,000 steps on PP N=2 and PP N=3 (`short-300k`, continued from their
-#: 200,000-step runs), whose plain "final" and "diff" quotes on the pages were written at 200,000 steps
+#: per setting, the schemes stored at 300,000 steps on PP N=2 and PP N=3 (`short-300k`: PP N=2's MADDPG trained from the
+#: start, the others continued from their 200,000-step runs), whose plain "final" and "diff" quotes on the pages were
+#: written at 200,000 steps
 AT_300K: dict[str, tuple] = {"PP-N2-v0": SIX, "PP-N3-v0": ()}
 
 
@@ -1068,6 +1069,12 @@ def test_pp_n2s_300k_runs_repeat_their_200k_runs_and_the_cost_table_says_how_eac
     assert f"| {label} ({how}, 2026-12-25" in row and "`short-300k`" in row
     assert f" | {PP_N2_300K_PRICE_H[label]:.2f} h | " in row  # the dry run's price, which the cost-table tests hold it to
     assert row.endswith("its first 200,000 steps repeat the stored 200,000-step run bit for bit, all five seeds |")
+    rerun = " ".join((BOOK / "rerun.md").read_text().split())
+    assert ("Their 300,000-step runs of 2026-12-25, on this project's AVX2 machine, repeat the stored 200,000-step runs' every "
+            "logged number over their first 200,000 steps, all five seeds of all six") in rerun
+    import json
+
+    assert json.loads((BOOK / "results" / run / "config.json").read_text())["machine"]["cpu_capability"] == "AVX2"
 
 
 def _same_numbers(a, b) -> bool:
