@@ -1053,6 +1053,16 @@ def test_the_reproduction_page_quotes_what_pp_n2s_300k_runs_cost_in_all():
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     assert (f"they logged {wall:,.0f} s of training wall time and {cpu:,.0f} s of CPU time, against the dry run's {total:.2f} h "
             f"({wall / 3600 / total:.2f}x and {cpu / 3600 / total:.2f}x;") in text
+    # the performance page's reading of the continuations' CPU time against their prices
+    ratio = {lab: sum(_logged_per_process("PP-N2-v0", 300_000, lab, start[lab], "cpu_time_s")) / 3600 / PP_N2_300K_PRICE_H[lab]
+             for lab in SIX}
+    cont = sorted((lab for lab in SIX if lab != "MADDPG"), key=ratio.get)
+    perf = " ".join((BOOK / "performance.md").read_text().split())
+    assert ("PP $N=2$'s five continuations from 200,000 to 300,000 steps on 2026-12-25 (one machine, each beside at least one other training "
+            "job, with test runs at times) took " + listed_names([f"{lab} {ratio[lab]:.2f}x" for lab in cont])
+            + f" of their prices in CPU time, and its MADDPG, trained from the start to 300,000 steps there, {ratio['MADDPG']:.2f}x: "
+            f"within {max(abs(r - 1) for r in ratio.values()):.0%} either way, priced high for "
+            f"{WORDS[sum(ratio[lab] < 1 for lab in cont)]} of the continuations and low for {WORDS[sum(ratio[lab] > 1 for lab in cont)]}") in perf
 
 
 @pytest.mark.parametrize("label", AT_300K["PP-N2-v0"])
