@@ -2471,6 +2471,7 @@ def test_the_pp_n3_200k_bullet_quotes_all_six_and_their_verdicts(short_runs):
 
     labels = AT_200K["PP-N3-v0"]
     assert labels == SIX, "the bullet quotes all six at 200,000 steps"
+    short_runs = upto(short_runs, 200_000)  # the bullet's budget, whichever longer runs land (AT_300K)
     text = (BOOK / "reproduction.md").read_text()
     bullet = next(line for line in text.splitlines() if line.startswith("  - *At 200,000 steps (all six).*"))
     heuristic = reference_returns("PP-N3-v0")["heuristic"]
