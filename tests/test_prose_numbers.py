@@ -1611,6 +1611,7 @@ def test_the_fig6_pages_quote_pp_n3s_200k_maddpg_p_run(short_runs):
     from is_core.runs import load_metrics
 
     env, run = "PP-N3-v0", "PP-N3-v0__maddpg_p-H5__200000steps__seeds0-1-2-3-4__short"
+    short_runs = upto(short_runs, 200_000)  # the page's budget, whichever longer runs land (AT_300K)
     spread = {lab: report.final_per_seed(short_runs, env, lab).std(ddof=1) for lab in SIX + ("MADDPG-p",)}
     assert max(spread, key=spread.get) == "MADDPG-p"
     assert {report.final_pair(short_runs, env, "MADDPG-p", b)[2] for b in SIX} == {200_000}
