@@ -1187,7 +1187,9 @@ def test_the_beyond_the_paper_page_quotes_the_message_ablations_of_pp_n2s_300k_r
             f"ATOC {drop('ATOC', 'shuffled')} and IS {drop('IS', 'shuffled')}, and TarMAC exactly nothing") in text
     assert a.loc[[(k, "shuffled") for k in ("DIAL", "Comm-OA", "ATOC", "IS")], "low"].gt(0).all()
     assert (a.loc[("TarMAC", "shuffled"), ["drop", "low", "high"]] == 0).all()
-    assert a.loc[("IS", "shuffled"), "drop"] > a.loc[("IS", "zeroed"), "drop"]  # "losing less to silence than to messages from the wrong sender"
+    assert a.loc[("IS", "shuffled"), "drop"] > a.loc[("IS", "zeroed"), "drop"]  # "lose less to silence than to messages from the wrong sender"
+    assert ("at both budgets IS's policies lose less to silence than to messages from the wrong sender, and at 300,000 steps their "
+            "loss to silence is no longer told apart from zero.") in text
     assert {report.final_pair(short_runs, "PP-N2-v0", k, "MADDPG")[2] for k in comm} == {300_000}
     diffs = [report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", k, "MADDPG")[:2]) for k in comm]
     assert all(lo < 0 < hi for _, lo, hi in diffs) and "None of the five is told apart from MADDPG, which sends no messages, at 300,000 steps" in text
