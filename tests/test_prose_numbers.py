@@ -122,6 +122,13 @@ def upto(df, steps: int):
     return d[d["step"] <= steps]
 
 
+def before_pp_n2_at_300k(df):
+    """Each seed's longest run, PP N=2's cut at 200,000 steps: the runs as the aggregate view read them before PP N=2's
+    300,000-step runs landed (the aggregate bullet's history)."""
+    d = report.one_run_per_seed(df)
+    return d[(d["env"] != "PP-N2-v0") | (d["step"] <= 200_000)]
+
+
 def test_at_budget_reads_only_the_longer_schemes_plain_quotes_at_the_budget():
     q = [("final", "E", "A"), ("final", "E", "B"), ("diff", "E", "B", "A"), ("diff", "F", "A", "B"), ("early", "E", "A", "B"),
          ("final@", "E", "A", 50_000)]
@@ -447,8 +454,7 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
     (m0, pm), (b0, pb) = without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K), without(PP_N4_MADDPG_300K, PP_N4_MADDPG_200K, PP_N4_IS_300K, PP_N4_IS_200K)
     assert max(m0.low, b0.low, over_maddpg.low) < 0.5  # "no interval of these three lies above 0.5"
     # before PP N=2 was scored at 300,000 steps, the replicate moved the interval's lower end across 0.5
-    pre = report.one_run_per_seed(short_runs[~short_runs["run"].isin([PP_N4_MADDPG_300K, PP_N4_MADDPG_200K])])
-    h0, hi0, _ = aggregate_view(pre[(pre["env"] != "PP-N2-v0") | (pre["step"] <= 200_000)], SIX, refs)
+    h0, hi0, _ = aggregate_view(before_pp_n2_at_300k(short_runs[~short_runs["run"].isin([PP_N4_MADDPG_300K, PP_N4_MADDPG_200K])]), SIX, refs)
     h = hi0[hi0["baseline"] == "MADDPG"].iloc[0]
     assert h.low > 0.5
     assert (f"the probability over MADDPG is {m0.probability:.2f} [{m0.low:.2f}, {m0.high:.2f}], and with both "
@@ -461,8 +467,7 @@ def test_the_reproduction_page_quotes_the_aggregate_view_as_the_stored_runs_give
             "the other four at 100,000.") in bullet
     # the settings scored at 200,000 steps once all six were stored there, one after the other: PP N=2 (the view with it,
     # and PP N=3, cut at 100,000 steps against the view with PP N=3 only cut there), then PP N=3 (against the full view)
-    d2 = report.one_run_per_seed(short_runs)
-    d2 = d2[(d2["env"] != "PP-N2-v0") | (d2["step"] <= 200_000)]  # the view before PP N=2 was scored at 300,000 steps
+    d2 = before_pp_n2_at_300k(short_runs)  # the view before PP N=2 was scored at 300,000 steps
     iqm_b, imp_b, _ = aggregate_view(d2, SIX, refs)
     before = imp_b[imp_b["baseline"] == "MADDPG"].iloc[0]
     scores_b, envs_b = score_matrices(d2, SIX, refs)
@@ -1068,8 +1073,10 @@ def test_the_reproduction_page_quotes_what_pp_n2s_300k_runs_cost_in_all():
 @pytest.mark.parametrize("label", AT_300K["PP-N2-v0"])
 def test_pp_n2s_300k_runs_repeat_their_200k_runs_and_the_cost_table_says_how_each_was_trained(label):
     """Each PP N=2 run stored at 300,000 steps repeats every logged number of the stored 200,000-step run over its first
-    200,000 steps, all five seeds (MADDPG trained from the start, the others continued from their checkpoints), and the
-    fig3 cost table has its row, saying which it was and that it repeats."""
+    200,000 steps, all five seeds (MADDPG trained from the start, the others continued from their checkpoints), on an AVX2
+    machine, and the fig3 cost table has its row, saying which it was and that it repeats."""
+    import json
+
     run, stored = PP_N2_LONGEST[label], PP_N2_RUNS_200K[label]
     assert_repeats_stored(run, stored)
     text = (BOOK / "experiments" / "fig3.md").read_text()
@@ -1079,11 +1086,6 @@ def test_pp_n2s_300k_runs_repeat_their_200k_runs_and_the_cost_table_says_how_eac
     assert f"| {label} ({how}, 2026-12-25" in row and "`short-300k`" in row
     assert f" | {PP_N2_300K_PRICE_H[label]:.2f} h | " in row  # the dry run's price, which the cost-table tests hold it to
     assert row.endswith("its first 200,000 steps repeat the stored 200,000-step run bit for bit, all five seeds |")
-    rerun = " ".join((BOOK / "rerun.md").read_text().split())
-    assert ("Their 300,000-step runs of 2026-12-25, on this project's AVX2 machine, repeat the stored 200,000-step runs' every "
-            "logged number over their first 200,000 steps, all five seeds of all six") in rerun
-    import json
-
     assert json.loads((BOOK / "results" / run / "config.json").read_text())["machine"]["cpu_capability"] == "AVX2"
 
 
@@ -1423,6 +1425,9 @@ def test_the_reproduction_pages_opening_names_every_run_stored_at_300k(short_run
     assert ("at 300,000 steps (`short-300k`) MADDPG and IS on PP $N=4$, continued, and DIAL, TarMAC and Comm-OA there, trained "
             "from the start, and all six schemes of PP $N=2$, MADDPG trained from the start and the other five continued from "
             "their 200,000-step runs)") in text
+    rerun = " ".join((BOOK / "rerun.md").read_text().split())  # and the rerun page says they repeat (the per-run test checks it)
+    assert ("Their 300,000-step runs of 2026-12-25, on this project's AVX2 machine, repeat the stored 200,000-step runs' every "
+            "logged number over their first 200,000 steps, all five seeds of all six") in rerun
 
 
 def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
