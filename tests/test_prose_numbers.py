@@ -1082,7 +1082,7 @@ def test_the_reproduction_page_says_what_pp_n3s_300k_runs_cost_from_the_start_un
     assert abs(sum(PP_N3_300K_PRICE_H.values()) - total) <= 0.01
     assert short_runs[short_runs["env"] == "PP-N3-v0"]["step"].max() == 200_000
     text = " ".join((BOOK / "reproduction.md").read_text().split())
-    assert ("the six are trained again from the start, priced by that machine's `--dry-run` at "
+    assert ("the six must be trained again from the start, priced by that machine's `--dry-run` at "
             f"{total:.2f} CPU hours (" + listed_names([f"{lab} {h:.2f} h" for lab, h in PP_N3_300K_PRICE_H.items()]) + ")") in text
 
 
