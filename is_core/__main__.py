@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -72,6 +73,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--rates-from", action="append", default=None, metavar="DIR",
                     help="with --dry-run: price the jobs from the finished runs below --results and below DIR too "
                          "(repeatable; default book/results, the book's stored runs)")
+    sw.add_argument("--save-plan", default=None, type=Path, metavar="CSV",
+                    help="with --dry-run: also write the jobs and their prices to CSV, headed by the command, date, commit "
+                         "and machine (is_core.sweep.save_plan; never overwritten), for the pages to quote")
     st = sub.add_parser("store", help="before committing a results root: move the finished runs' checkpoints, and the "
                                       "weights no page of the book reads, to a git-ignored folder",
                         description="Move checkpoint.pt of every finished run below --results, and weights.pt where no page "
@@ -97,8 +101,22 @@ def _config_from_args(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig.from_dict(values, base=PRESETS[args.preset]).resolve()
 
 
+def without_option(argv: list[str], option: str) -> list[str]:
+    """``argv`` less ``option`` and its value (``--opt VALUE`` or ``--opt=VALUE``)."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == option:
+            skip = True
+        elif not a.startswith(option + "="):
+            out.append(a)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     if args.command == "train":
         from .runs import load_config
@@ -171,9 +189,18 @@ def main(argv: list[str] | None = None) -> int:
             job_list = sweep.select(sweep.jobs(args.names, args.profile, args.results, args.device, args.seeds), args.match)
         except ValueError as e:
             parser.error(str(e))
+        if args.save_plan is not None and not args.dry_run:
+            parser.error("sweep: --save-plan saves a dry run's prices; give it with --dry-run")
         if args.dry_run:
             rates_from = ["book/results"] if args.rates_from is None else args.rates_from
-            print(sweep.format_plan(sweep.plan(job_list, args.results, args.keep, rates_from)))
+            rows = sweep.plan(job_list, args.results, args.keep, rates_from)
+            print(sweep.format_plan(rows))
+            if args.save_plan is not None:
+                line = " ".join(["python -m is_core", *map(shlex.quote, without_option(argv, "--save-plan"))])
+                try:
+                    print(f"plan saved to {sweep.save_plan(rows, args.save_plan, line)}")
+                except FileExistsError as e:
+                    parser.error(str(e))
             return 0
         from .tblog import check_loggers
 

@@ -856,6 +856,55 @@ def format_plan(rows: Sequence[dict[str, Any]]) -> str:
     return text + f"\nestimated CPU time: {total:.2f} h" + (f" (+ {unknown} job(s) of a scheme with no stored run to measure)" if unknown else "")
 
 
+#: the header lines of a saved plan (:func:`save_plan`), in order
+PLAN_FIELDS = ("command", "date", "git_commit", "machine", "total_cpu_hours")
+
+
+def save_plan(rows: Sequence[dict[str, Any]], path: str | Path, command: str) -> Path:
+    """Write :func:`plan`'s rows to ``path`` as CSV (``--dry-run --save-plan``), after ``# field: value`` header lines
+    saying what priced them: the command, the UTC date, the commit, the machine (:func:`is_core.runs.machine_facts`) and
+    the total, so that a price a page quotes is read from the file its dry run wrote, not copied from a terminal.
+    Refuses to overwrite a plan (a dry run is a dated record)."""
+    import datetime
+
+    import pandas as pd
+
+    from .runs import git_commit, machine_facts
+
+    path = Path(path)
+    if path.exists():
+        raise FileExistsError(f"--save-plan: {path} exists; a saved plan is a record of one dry run, never overwritten")
+    df = pd.DataFrame(list(rows), columns=["experiment", "run", "steps", "seeds", "state", "cpu_hours"])
+    facts = machine_facts()
+    meta = {"command": command, "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%MZ"),
+            "git_commit": git_commit() or "unknown",
+            "machine": f"{facts['cpu']}, torch kernels {facts['cpu_capability']}, {facts['cores']} cores",
+            "total_cpu_hours": f"{df['cpu_hours'].sum():.2f}"}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = "".join(f"# {k}: {meta[k]}\n" for k in PLAN_FIELDS)
+    path.write_text(header + df.to_csv(index=False, float_format="%.4f"))
+    return path
+
+
+def load_plan(path: str | Path) -> "tuple[pd.DataFrame, dict[str, str]]":
+    """A plan :func:`save_plan` wrote: its rows (``cpu_hours`` as float) and its header fields."""
+    import io
+
+    import pandas as pd
+
+    text = Path(path).read_text()
+    meta = {}
+    for line in text.splitlines():
+        if not line.startswith("# "):
+            break
+        key, _, value = line[2:].partition(": ")
+        meta[key] = value
+    if tuple(meta) != PLAN_FIELDS:
+        raise ValueError(f"{path}: not a saved plan (its header fields are {list(meta)}, a plan's are {list(PLAN_FIELDS)})")
+    df = pd.read_csv(io.StringIO(text), comment="#", dtype={"seeds": str})
+    return df, meta
+
+
 def list_experiments(profile: str = "book", results: str | Path = "book/results") -> str:
     """One line per experiment: its name, job count under ``profile`` and description."""
     lines = []

@@ -560,6 +560,44 @@ def test_a_dry_run_into_a_results_root_of_its_own_is_priced_from_the_books_store
     assert not any(tmp_path.iterdir())  # a dry run trains nothing
 
 
+def test_a_dry_run_saves_its_plan_with_what_priced_it_and_never_overwrites_one(tmp_path, capsys):
+    """``--dry-run --save-plan CSV`` writes the printed jobs and prices, headed by the command (less the option), the
+    date, commit and machine and the total; load_plan reads them back; an existing plan is refused, as is the option
+    without --dry-run."""
+    import math
+
+    from is_core.__main__ import main, without_option
+    from is_core.runs import machine_facts
+
+    results, saved = tmp_path / "results", tmp_path / "plans" / "pp-n3.csv"
+    args = ["sweep", "fig3-pp-n3", "--profile", "short-300k", "--results", str(results), "--match", "__maddpg__", "--dry-run"]
+    assert main(args + ["--save-plan", str(saved)]) == 0
+    out = capsys.readouterr().out
+    expected = sweep.plan(sweep.select(sweep.jobs(["fig3-pp-n3"], "short-300k", results), ["__maddpg__"]), results,
+                          rates_from=["book/results"])
+    df, meta = sweep.load_plan(saved)
+    assert list(meta) == list(sweep.PLAN_FIELDS) and meta["command"] == "python -m is_core " + " ".join(args)
+    assert meta["machine"].startswith(machine_facts()["cpu"]) and meta["date"][:2] == "20" and meta["date"].endswith("Z")
+    assert df["run"].tolist() == [r["run"] for r in expected] == ["PP-N3-v0__maddpg__300000steps__seeds0-1-2-3-4__short"]
+    assert df["seeds"].tolist() == ["0 1 2 3 4"] and df["state"].tolist() == ["missing"] and df["steps"].tolist() == [300_000]
+    assert math.isclose(df["cpu_hours"].iloc[0], expected[0]["cpu_hours"], abs_tol=1e-4) and 0.1 < df["cpu_hours"].iloc[0] < 10
+    assert meta["total_cpu_hours"] == f"{expected[0]['cpu_hours']:.2f}" and f"estimated CPU time: {meta['total_cpu_hours']} h" in out
+    assert f"plan saved to {saved}" in out and not results.exists()  # a dry run trains nothing
+    before = saved.read_text()
+    for extra in (["--save-plan", str(saved)], [f"--save-plan={saved}"]):
+        with pytest.raises(SystemExit) as exit_:
+            main(args + extra)
+        assert exit_.value.code == 2 and "never overwritten" in capsys.readouterr().err
+    assert saved.read_text() == before
+    with pytest.raises(SystemExit) as exit_:
+        main(args[:-1] + ["--save-plan", str(tmp_path / "other.csv")])
+    assert exit_.value.code == 2 and "give it with --dry-run" in capsys.readouterr().err and not (tmp_path / "other.csv").exists()
+    assert without_option(["a", "--save-plan", "x", "b", "--save-plan=y", "--save-planner", "z"], "--save-plan") == ["a", "b", "--save-planner", "z"]
+    (tmp_path / "not_a_plan.csv").write_text("run,cpu_hours\nx,1.0\n")
+    with pytest.raises(ValueError, match="not a saved plan"):
+        sweep.load_plan(tmp_path / "not_a_plan.csv")
+
+
 def test_warmup_rates_on_a_synthetic_run_and_the_stored_ones():
     """A run whose warm-up cost nothing has a whole-run rate steps / (steps - warm-up) times its rate
     after the warm-up; the stored `short` runs come close to that bound (the warm-up is nearly free)."""
