@@ -1070,20 +1070,30 @@ def test_the_reproduction_page_quotes_what_pp_n2s_300k_runs_cost_in_all():
             f"{WORDS[sum(ratio[lab] < 1 for lab in cont)]} of the continuations and low for {WORDS[sum(ratio[lab] > 1 for lab in cont)]}") in perf
 
 
-#: `sweep fig3-pp-n3 --profile short-300k --dry-run --results runs/staging` on the fresh machine of 2026-12-25, which held
-#: none of the 200,000-step runs' checkpoints (15.80 h in all, every run from the start)
-PP_N3_300K_PRICE_H = {"MADDPG": 1.76, "DIAL": 2.17, "TarMAC": 2.53, "Comm-OA": 1.72, "ATOC": 3.98, "IS": 3.64}
+#: the dry runs the pages quote from 2026-12-25 on, as `sweep --dry-run --save-plan` wrote them
+PLANS = BOOK / "plans"
+
+
+def plan_prices(name: str) -> tuple[dict[str, float], float]:
+    """A saved plan's price per scheme label (its runs' scheme part, FOLDER_SCHEME) and its total, as the pages quote
+    them (two decimals)."""
+    from is_core.sweep import load_plan
+
+    df, meta = load_plan(PLANS / name)
+    label = {v: k for k, v in FOLDER_SCHEME.items()}
+    return {label[r.split("__")[1]]: round(h, 2) for r, h in zip(df["run"], df["cpu_hours"])}, float(meta["total_cpu_hours"])
 
 
 def test_the_reproduction_page_says_what_pp_n3s_300k_runs_cost_from_the_start_until_they_land(short_runs):
     """The "Not yet stored" bullet, while PP N=3 has no 300,000-step run stored: each run's price from the start and
-    their total, the one sum of the per-run prices; once the six land, this sentence goes."""
-    total = 15.80
-    assert abs(sum(PP_N3_300K_PRICE_H.values()) - total) <= 0.01
+    their total, as the dry run on the fresh machine of 2026-12-25 saved them (it held none of the 200,000-step runs'
+    checkpoints); once the six land, this sentence goes."""
+    prices, total = plan_prices("2026-12-25-fig3-pp-n3-short-300k.csv")
+    assert list(prices) == list(SIX) and abs(sum(prices.values()) - total) <= 0.01
     assert short_runs[short_runs["env"] == "PP-N3-v0"]["step"].max() == 200_000
     text = " ".join((BOOK / "reproduction.md").read_text().split())
-    assert ("the six must be trained again from the start, priced by that machine's `--dry-run` at "
-            f"{total:.2f} CPU hours (" + listed_names([f"{lab} {h:.2f} h" for lab, h in PP_N3_300K_PRICE_H.items()]) + ")") in text
+    assert ("the six must be trained again from the start, priced by that machine's `--dry-run` (saved in `book/plans`) at "
+            f"{total:.2f} CPU hours (" + listed_names([f"{lab} {h:.2f} h" for lab, h in prices.items()]) + ")") in text
 
 
 @pytest.mark.parametrize("label", AT_300K["PP-N2-v0"])
