@@ -81,8 +81,10 @@ PROFILES: ProfileTable = {
                  "longer_profile": "short-100k", "longer_experiments": ["fig4-pp-n4", "fig4-tj-n3"]},
         "fig6": {"experiments": ["fig6-pp-n2", "fig6-pp-n3"], "schemes": [], "profile": "short", "results": "book/results",
                  "train_missing": False, "longer_profile": "short-100k", "longer_experiments": ["fig6-pp-n2", "fig6-pp-n3"],
-                 # and both panels with each scheme at its longest stored run (PP N=2's MADDPG-p at 200,000 steps)
-                 "longest_profile": "short-200k", "longest_experiments": ["fig6-pp-n2", "fig6-pp-n3"], "between_profiles": []},
+                 # and both panels with each scheme at its longest stored run (PP N=2's three at 300,000 steps, PP N=3's at
+                 # 200,000)
+                 "longest_profile": "short-300k", "longest_experiments": ["fig6-pp-n2", "fig6-pp-n3"],
+                 "between_profiles": ["short-200k"]},
         # the analyses of issue 11 over every stored run of the settings with learned runs
         "imagination": {"envs": ["PP-N2-v0", "PP-N3-v0", "PP-N3-PO-v0"]},
         # the message ablation replays every stored run of PP-N2 (CI's default: the short recipe's only)

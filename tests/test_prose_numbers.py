@@ -108,11 +108,16 @@ def at_100k(quantities: list[tuple]) -> list[tuple]:
 #: start, the others continued from their 200,000-step runs), whose plain "final" and "diff" quotes on the pages were
 #: written at 200,000 steps
 AT_300K: dict[str, tuple] = {"PP-N2-v0": SIX, "PP-N3-v0": ()}
+#: and Fig. 6's MADDPG-p, stored at 300,000 steps on PP N=2 (trained from the start, its kernels set to AVX2 as the
+#: 200,000-step run's were, whose every logged number its first 200,000 steps repeat)
+FIG6_300K = {"PP-N2-v0": ("MADDPG-p",)}
+#: the schemes whose plain quotes written at 200,000 steps are read there
+READ_AT_200K = {env: AT_300K[env] + FIG6_300K.get(env, ()) for env in AT_300K}
 
 
 def at_200k(quantities: list[tuple]) -> list[tuple]:
-    """A page's quantities written at 200,000 steps, read there for the schemes of :data:`AT_300K`."""
-    return at_budget(quantities, AT_300K, 200_000)
+    """A page's quantities written at 200,000 steps, read there for the schemes of :data:`READ_AT_200K`."""
+    return at_budget(quantities, READ_AT_200K, 200_000)
 
 
 def upto(df, steps: int):
@@ -154,6 +159,9 @@ PP_N2_DIFFS_200K = diffs_200k("PP-N2-v0")
 PP_N2_300K_QUOTES = ([("final", "PP-N2-v0", lab) for lab in AT_300K["PP-N2-v0"]]
                      + [("diff", "PP-N2-v0", a, "MADDPG") for a in AT_300K["PP-N2-v0"] if a != "MADDPG"]
                      + [("diff", "PP-N2-v0", "IS", b) for b in AT_300K["PP-N2-v0"] if b not in ("IS", "MADDPG")])
+#: the Fig. 6 300,000-step quotes (PP N=2): MADDPG-p's final performance, IS minus it and it minus MADDPG
+FIG6_300K_QUOTES = [q for e in FIG6_300K for q in (("final@", e, "MADDPG-p", 300_000), ("diff@", e, "IS", "MADDPG-p", 300_000),
+                                                   ("diff@", e, "MADDPG-p", "MADDPG", 300_000))]
 #: the schemes stored at 100,000 steps on CN N=3 (quoted at 100,000 and at 50,000 steps)
 CN_N3_100K = SIX
 #: and on TJ N=3 (quoted at 100,000 steps, the panel at 50,000)
@@ -223,7 +231,7 @@ QUOTED: dict[str, list[tuple]] = {
            ("diff", "PP-N4-v0", "IS", "IS (H=7)")] + [("diff@", "PP-N4-v0", a, "IS (H=7)", 50_000) for a in ("IS (H=3)", "IS")]
     ) + at_200k([("final", e, lab) for e in AT_200K for lab in AT_200K[e]] + [q for e in AT_200K for q in diffs_200k(e)]
                 + [q for e in FIG6_200K for q in (("final", e, "MADDPG-p"), ("diff", e, "IS", "MADDPG-p"), ("diff", e, "MADDPG-p", "MADDPG"))])
-      + PP_N4_FROM_START_QUOTES + PP_N2_300K_QUOTES,
+      + PP_N4_FROM_START_QUOTES + PP_N2_300K_QUOTES + FIG6_300K_QUOTES,
     "experiments/fig3.md": at_100k([("final", e, lab) for e in ("CN-N3-v0",) for lab in SIX]
                             + [("final@", "TJ-N4-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N4-v0", lab) for lab in TJ_N4_100K]
                             + [("final@", "TJ-N3-v0", lab, 50_000) for lab in SIX] + [("final", "TJ-N3-v0", lab) for lab in TJ_N3_100K]
@@ -273,7 +281,9 @@ QUOTED: dict[str, list[tuple]] = {
                                                                           ("IS", "MADDPG"))]
     ) + [("final@", e, lab, 200_000) for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")]
       + [("diff@", e, a, b, 200_000) for e in ("PP-N2-v0", "PP-N3-v0")
-         for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"), ("IS", "MADDPG"))],
+         for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"), ("IS", "MADDPG"))]
+      + [("final@", "PP-N2-v0", lab, 300_000) for lab in ("MADDPG", "IS")] + [("diff@", "PP-N2-v0", "IS", "MADDPG", 300_000)]
+      + FIG6_300K_QUOTES,
 }
 
 
@@ -1096,6 +1106,24 @@ def test_the_reproduction_page_says_what_pp_n3s_300k_runs_cost_from_the_start_un
             f"{total:.2f} CPU hours (" + listed_names([f"{lab} {h:.2f} h" for lab, h in prices.items()]) + ")") in text
 
 
+def test_the_reproduction_page_says_how_pp_n4s_atoc_is_trained_to_300k_and_what_its_seed_shards_cost():
+    """The "Not yet stored" bullet: PP N=4's ATOC, too long for one session as one job, is trained to 300,000 steps as
+    one-seed shards kept in runs/shards; each finished shard's logged cost against the dry run's price per shard
+    (saved in book/plans). When the shards are merged and the run lands, this sentence and test are rewritten."""
+    from is_core.runs import load_metrics
+
+    shards = sorted(d for d in (BOOK.parent / "runs" / "shards").iterdir() if d.name.startswith("PP-N4-v0__atoc__300000steps__"))
+    assert [d.name for d in shards] == ["PP-N4-v0__atoc__300000steps__seeds4__short"]
+    price = plan_prices("2026-12-25-fig3-pp-n4-atoc-seed-shards-short-300k.csv")[0]["ATOC"]
+    m = load_metrics(shards[0]).groupby("step")[["wall_time_s", "cpu_time_s"]].max().loc[300_000]
+    text = " ".join((BOOK / "reproduction.md").read_text().split())
+    assert (f"its seeds are trained as one-seed shards (`--seeds`), each priced at {price:.2f} h by the dry run saved in "
+            "`book/plans` (a shard is priced at the five stacked seeds' rate per seed, which is optimistic, {doc}`rerun`) and "
+            f"kept in `runs/shards` as it finishes: seed 4's, trained on 2026-12-25, logged {m['wall_time_s']:,.0f} s of "
+            f"training wall time and {m['cpu_time_s']:,.0f} s of CPU time ({m['cpu_time_s'] / 3600 / price:.2f}x its price), "
+            "and the other four are not trained yet.") in text
+
+
 @pytest.mark.parametrize("label", AT_300K["PP-N2-v0"])
 def test_pp_n2s_300k_runs_repeat_their_200k_runs_and_the_cost_table_says_how_each_was_trained(label):
     """Each PP N=2 run stored at 300,000 steps repeats every logged number of the stored 200,000-step run over its first
@@ -1448,9 +1476,11 @@ def test_the_reproduction_pages_opening_names_every_run_stored_at_300k(short_run
     assert at300 == {("PP-N4-v0", lab) for lab in PP_N4_PAST_100K} | {("PP-N2-v0", lab) for lab in AT_300K["PP-N2-v0"]}
     assert AT_300K["PP-N2-v0"] == SIX
     text = " ".join((BOOK / "reproduction.md").read_text().split())
+    fig6 = short_runs[short_runs["label"] == "MADDPG-p"].groupby(["env", "label"])["step"].max()
+    assert set(fig6[fig6 == 300_000].index) == {(e, lab) for e in FIG6_300K for lab in FIG6_300K[e]}
     assert ("at 300,000 steps (`short-300k`) MADDPG and IS on PP $N=4$, continued, and DIAL, TarMAC and Comm-OA there, trained "
-            "from the start, and all six schemes of PP $N=2$, MADDPG trained from the start and the other five continued from "
-            "their 200,000-step runs)") in text
+            "from the start, all six schemes of PP $N=2$, MADDPG trained from the start and the other five continued from "
+            "their 200,000-step runs, and Fig. 6's MADDPG-p on PP $N=2$, trained from the start)") in text
     rerun = " ".join((BOOK / "rerun.md").read_text().split())  # and the rerun page says they repeat (the per-run test checks it)
     assert ("Their 300,000-step runs of 2026-12-25, on this project's AVX2 machine, repeat the stored 200,000-step runs' every "
             "logged number over their first 200,000 steps, all five seeds of all six") in rerun
@@ -1458,7 +1488,7 @@ def test_the_reproduction_pages_opening_names_every_run_stored_at_300k(short_run
 
 def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
     """The "Seeds that would decide" bullet: report.seeds_to_decide on each quoted comparison at the budget both of its
-    schemes reached (PP N=3's at 200,000 steps, PP N=2's at 300,000 but IS minus MADDPG-p, at 200,000), and its
+    schemes reached (PP N=3's at 200,000 steps, PP N=2's at 300,000, with PP N=2's at 200,000 beside them), and its
     reading (the claim 7 and claim 6 comparisons it names need hundreds of seeds, far past any budget here)."""
     n = {(env, a, b): report.seeds_to_decide(*report.final_pair(short_runs, env, a, b)[:2])
          for env, pairs in {"PP-N3-v0": [("IS", x) for x in ("TarMAC", "DIAL", "Comm-OA", "ATOC")]
@@ -1466,29 +1496,29 @@ def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
                             + [("IS", "MADDPG-p")],
                             "PP-N2-v0": [("IS", x) for x in ("MADDPG-p", "ATOC", "DIAL", "TarMAC", "Comm-OA", "MADDPG")]}.items()
          for a, b in pairs}
-    # PP N=3 at 200,000 steps; PP N=2 at 300,000, but against MADDPG-p, stored at 200,000 steps only
     assert {(env, a, b): report.final_pair(short_runs, env, a, b)[2] for env, a, b in n} == {
-        k: 300_000 if k[0] == "PP-N2-v0" and k[2] != "MADDPG-p" else 200_000 for k in n}
+        k: 300_000 if k[0] == "PP-N2-v0" else 200_000 for k in n}
     text = " ".join((BOOK / "reproduction.md").read_text().split())
     p3, p2 = (lambda *k: n[("PP-N3-v0", *k)]), (lambda *k: n[("PP-N2-v0", *k)])
+    seeds = lambda k: "more than 1,000" if k is None else f"{k:,}"  # noqa: E731 (past report.seeds_to_decide's 1,000)
     at200 = {b: report.seeds_to_decide(*report.final_pair(upto(short_runs, 200_000), "PP-N2-v0", "IS", b)[:2])
-             for b in ("ATOC", "DIAL", "TarMAC", "Comm-OA", "MADDPG")}
+             for b in ("MADDPG-p", "ATOC", "DIAL", "TarMAC", "Comm-OA", "MADDPG")}
+    side = ("on the paper's side" if report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", "IS", "MADDPG-p")[:2])[0] > 0
+            else "on the side opposite the paper's")
     assert (f"on PP $N=3$ at 200,000 steps, for IS minus TarMAC {p3('IS', 'TarMAC')}, minus DIAL {p3('IS', 'DIAL')}, minus Comm-OA "
             f"{p3('IS', 'Comm-OA')} and minus ATOC {p3('IS', 'ATOC')} (claim 7), and for TarMAC, DIAL and Comm-OA minus MADDPG "
             f"{p3('TarMAC', 'MADDPG')}, {p3('DIAL', 'MADDPG')} and {p3('Comm-OA', 'MADDPG')} (claims 3, 2 and 1's part there; ATOC and "
             f"IS minus MADDPG, whose intervals exclude zero with 5, give {p3('ATOC', 'MADDPG')} and {p3('IS', 'MADDPG')}), and for IS minus MADDPG-p "
-            f"{p3('IS', 'MADDPG-p')} (claim 22); on PP $N=2$, for IS minus MADDPG-p {p2('IS', 'MADDPG-p')} at 200,000 steps, where "
-            f"MADDPG-p stops (claim 21, on the side opposite the paper's), and at 300,000 steps for IS minus ATOC {p2('IS', 'ATOC')}, "
-            f"minus DIAL {p2('IS', 'DIAL')}, minus TarMAC {p2('IS', 'TarMAC')}, minus Comm-OA {p2('IS', 'Comm-OA')} and minus MADDPG "
-            f"more than 1,000 (at 200,000 steps these were " + ", ".join(str(at200[b]) for b in ("ATOC", "DIAL", "TarMAC", "Comm-OA"))
-            + f" and {at200['MADDPG']}).") in text
-    assert p2("IS", "MADDPG") is None  # past report.seeds_to_decide's 1,000
+            f"{p3('IS', 'MADDPG-p')} (claim 22); on PP $N=2$ at 300,000 steps, for IS minus MADDPG-p {seeds(p2('IS', 'MADDPG-p'))} "
+            f"(claim 21, {side}), minus ATOC {seeds(p2('IS', 'ATOC'))}, minus DIAL {seeds(p2('IS', 'DIAL'))}, minus TarMAC "
+            f"{seeds(p2('IS', 'TarMAC'))}, minus Comm-OA {seeds(p2('IS', 'Comm-OA'))} and minus MADDPG {seeds(p2('IS', 'MADDPG'))} "
+            f"(at 200,000 steps these were " + ", ".join(seeds(at200[b]) for b in ("MADDPG-p", "ATOC", "DIAL", "TarMAC", "Comm-OA"))
+            + f" and {seeds(at200['MADDPG'])}).") in text
     assert min(p3("IS", "ATOC"), p3("IS", "Comm-OA"), p2("IS", "DIAL")) > 100
     means = {lab: report.final_per_seed(short_runs, "PP-N2-v0", lab).mean() for lab in ("IS", "ATOC", "MADDPG-p")}
-    assert means["IS"] < means["ATOC"] and means["IS"] > means["MADDPG-p"]  # IS's 300,000-step mean, above MADDPG-p's 200,000-step one
-    assert report.final_per_seed(upto(short_runs, 200_000), "PP-N2-v0", "IS").mean() < means["MADDPG-p"]
-    assert "(and on PP $N=2$ its mean is below ATOC's at 300,000 steps and MADDPG-p's at 200,000)" in text
-    assert report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", "IS", "MADDPG-p")[:2])[0] < 0
+    above = [lab for lab in ("ATOC", "MADDPG-p") if means[lab] > means["IS"]]
+    assert above, "the reading below names a scheme ahead of IS on PP N=2"
+    assert f"(and on PP $N=2$ its mean is below {listed_names([lab + chr(39) + 's' for lab in above])} at 300,000 steps)" in text
 
 
 def test_the_intro_pages_summary_counts_the_verdicts_as_the_reproduction_notebook_makes_them(short_runs):
@@ -1574,7 +1604,7 @@ def test_the_fig5_page_judges_claims_12_and_13_on_the_run_it_draws():
 
 def test_the_fig6_pages_third_figure_draws_each_scheme_at_its_longest_stored_run():
     """fig6.md's sentence on the third figure: the book profile's fig6 notebook reads each scheme from its longest
-    stored run up to short-200k, which gives all three schemes of both settings at 200,000 steps."""
+    stored run up to short-300k, which gives all three schemes of PP N=2 at 300,000 steps and of PP N=3 at 200,000."""
     from is_core.book import PROFILES
     from is_core.sweep import stored_at_longest
 
@@ -1582,11 +1612,12 @@ def test_the_fig6_pages_third_figure_draws_each_scheme_at_its_longest_stored_run
     profiles = list(dict.fromkeys(x for x in (p["profile"], p["longer_profile"], *p["between_profiles"], p["longest_profile"]) if x))
     longest, _, _ = stored_at_longest(p["longest_experiments"], profiles, BOOK / "results", schemes=p["schemes"])
     ends = longest.groupby(["env", "label"])["step"].max().to_dict()
-    assert ends == {(e, lab): 200_000 for e in ("PP-N2-v0", "PP-N3-v0") for lab in ("MADDPG", "MADDPG-p", "IS")}
+    assert ends == {(e, lab): s for e, s in (("PP-N2-v0", 300_000), ("PP-N3-v0", 200_000)) for lab in ("MADDPG", "MADDPG-p", "IS")}
     assert p["longer_profile"] == "short-100k"  # the second figure stays at 100,000 steps, so the book shows both
     text = " ".join((BOOK / "experiments" / "fig6.md").read_text().split())
-    assert "up to `short-200k`, so all three schemes of both panels at 200,000 steps)" in text
-    assert "the third figure draws both panels there, while the second stays at 100,000 steps (`longer_profile` `short-100k`)" in text
+    assert "up to `short-300k`, so all three schemes of PP $N=2$ at 300,000 steps and of PP $N=3$ at 200,000)" in text
+    assert ("the third figure draws PP $N=2$'s panel at 300,000 steps and PP $N=3$'s at 200,000, while the second stays at "
+            "100,000 steps (`longer_profile` `short-100k`)") in text
 
 
 def test_the_fig6_pages_quote_pp_n2s_200k_maddpg_p_run(short_runs):
@@ -1619,15 +1650,83 @@ def test_the_fig6_pages_quote_pp_n2s_200k_maddpg_p_run(short_runs):
     assert_repeats_stored(run, run.replace("200000steps", "100000steps"))  # its first 100,000 steps, every logged number
 
 
+FIG6_PP_N2_300K = "PP-N2-v0__maddpg_p-H5__300000steps__seeds0-1-2-3-4__short"
+
+
+def trend_phrase(trend) -> str:
+    """Three curves' trends as the pages write them: "all three still rising (gains over the second half of the run A, B
+    and C)" where they agree, each gain with its scheme and trend where they do not."""
+    gains = trend["gain"].tolist()
+    if trend["trend"].nunique() == 1:
+        word = trend["trend"].iloc[0]
+        return (f"all three {'still rising' if word == 'rising' else word} (gains over the second half of the run "
+                f"{', '.join(gains[:-1])} and {gains[-1]})")
+    parts = [f"{g} ({s}, {w})" for g, s, w in zip(gains, trend["scheme"], trend["trend"])]
+    return f"gains over the second half of the run {', '.join(parts[:-1])} and {parts[-1]}"
+
+
+def fig6_pp_n2_300k_sentences(short_runs) -> dict[str, str]:
+    """What fig6.md and the reproduction page say of PP N=2 at 300,000 steps, where MADDPG-p, MADDPG and IS all reach
+    it: each a sentence the stored runs give (the test below asserts each; the rule's verdict of IS minus MADDPG-p is
+    claim 21's)."""
+    from is_core.runs import load_metrics
+
+    env, three = "PP-N2-v0", ("MADDPG", "MADDPG-p", "IS")
+    f = {lab: report.final_per_seed(short_runs, env, lab) for lab in three}
+    seeds = ", ".join(f"{v:.1f}" for v in f["MADDPG-p"][:-1]) + f" and {f['MADDPG-p'][-1]:.1f}"
+    d = {pair: report.quote_difference(f[pair[0]], f[pair[1]]) for pair in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"), ("IS", "MADDPG"))}
+    _, lo, hi = report.difference_ci(f["IS"], f["MADDPG-p"])
+    v = report.order_verdict(lo, hi)
+    claim21 = f"so claim 21 {'stays' if v == 'inconclusive' else 'is'} *{v}* at 300,000 steps"
+    trend = report.trend_table(short_runs, envs=[env], schemes=list(three))
+    means = {lab: report.final_per_seed(short_runs, env, lab).mean() for lab in SIX + ("MADDPG-p",)}
+    rank = sorted(means, key=means.get, reverse=True).index("MADDPG-p")
+    m = load_metrics(BOOK / "results" / FIG6_PP_N2_300K).groupby("step")[["wall_time_s", "cpu_time_s"]].max().loc[300_000]
+    price = plan_prices("2026-12-25-fig6-pp-n2-maddpg-p-short-300k.csv")[0]["MADDPG-p"]
+    return {
+        "fig6 result": (f"MADDPG ends at {report.quote(f['MADDPG'])}, MADDPG-p at {report.quote(f['MADDPG-p'])} ({seeds}) and IS at "
+                        f"{report.quote(f['IS'])}, {trend_phrase(trend)}: IS minus MADDPG-p is {d['IS', 'MADDPG-p']}, {claim21}, "
+                        f"MADDPG-p minus MADDPG is {d['MADDPG-p', 'MADDPG']} and IS minus MADDPG {d['IS', 'MADDPG']}"),
+        "fig6 rank": (f"MADDPG-p's mean is the {['highest', 'second highest', 'third highest', 'fourth highest', 'fifth highest', 'sixth highest', 'lowest'][rank]} "
+                      f"of the seven schemes stored there"),
+        "fig6 cost": (f"The 300,000-step PP $N=2$ run logged {m['wall_time_s']:,.0f} s of training wall time and {m['cpu_time_s']:,.0f} s "
+                      f"of CPU time against the dry run's {price:.2f} h from the start ({m['wall_time_s'] / 3600 / price:.2f}x and "
+                      f"{m['cpu_time_s'] / 3600 / price:.2f}x; saved in `book/plans`;"),
+        "reproduction": (f"MADDPG-p ends at {report.quote(f['MADDPG-p'])} ({seeds}) and IS at {report.quote(f['IS'])}: IS minus "
+                         f"MADDPG-p is {d['IS', 'MADDPG-p']}, {claim21}, and MADDPG-p minus MADDPG is {d['MADDPG-p', 'MADDPG']}"),
+    }
+
+
+def test_the_fig6_pages_quote_pp_n2s_300k_maddpg_p_run(short_runs):
+    """fig6.md and the reproduction page at 300,000 steps on PP N=2 (fig6_pp_n2_300k_sentences), and the run: trained
+    from the start with its kernels set to AVX2, as its record says, its first 200,000 steps repeat every logged number
+    of the stored 200,000-step run."""
+    from is_core.runs import read_record
+
+    assert {report.final_pair(short_runs, "PP-N2-v0", "MADDPG-p", b)[2] for b in SIX} == {300_000}
+    said = fig6_pp_n2_300k_sentences(short_runs)
+    fig6 = " ".join((BOOK / "experiments" / "fig6.md").read_text().split())
+    repro = " ".join((BOOK / "reproduction.md").read_text().split())
+    for key, sentence in said.items():
+        assert sentence in (repro if key == "reproduction" else fig6), key
+    assert "Claim 21 is judged at 300,000 steps and claim 22 at 200,000." in repro
+    assert read_record(BOOK / "results" / FIG6_PP_N2_300K)["machine"]["cpu_capability"] == "AVX2"
+    assert_repeats_stored(FIG6_PP_N2_300K, FIG6_PP_N2_300K.replace("300000steps", "200000steps"))
+    rerun = " ".join((BOOK / "rerun.md").read_text().split())
+    assert ("So does Fig. 6's MADDPG-p on PP $N=2$, trained from the start to 300,000 steps on 2026-12-25 on a machine whose "
+            "torch kernels are AVX512, with them set to AVX2 (`ATEN_CPU_CAPABILITY=avx2`, which its `config.json` records): its "
+            "first 200,000 steps repeat every logged number of the stored 200,000-step run") in rerun
+
+
 def test_the_fig6_pages_table_at_100k_and_200k_is_the_stored_runs(short_runs):
-    """fig6.md's table of final performance at 100,000 and 200,000 steps: each row, in order, from the stored runs'
-    evaluations up to its budget (report.final_per_seed, report.final_pair at that budget)."""
+    """fig6.md's table of final performance at 100,000, 200,000 and (PP N=2) 300,000 steps: each row, in order, from
+    the stored runs' evaluations up to its budget (report.final_per_seed, report.final_pair at that budget)."""
     text = (BOOK / "experiments" / "fig6.md").read_text()
     rows = []
-    for steps in (100_000, 200_000):
+    for steps in (100_000, 200_000, 300_000):
         upto = report.one_run_per_seed(short_runs)
         upto = upto[upto["step"] <= steps]
-        for env, name in (("PP-N2-v0", "PP $N=2$"), ("PP-N3-v0", "PP $N=3$")):
+        for env, name in (("PP-N2-v0", "PP $N=2$"), ("PP-N3-v0", "PP $N=3$")) if steps < 300_000 else (("PP-N2-v0", "PP $N=2$"),):
             cells = [report.quote(report.final_per_seed(upto, env, lab)) for lab in ("MADDPG", "MADDPG-p", "IS")]
             for a, b in (("IS", "MADDPG-p"), ("MADDPG-p", "MADDPG"), ("IS", "MADDPG")):
                 x, y, reached = report.final_pair(upto, env, a, b)
@@ -1663,7 +1762,7 @@ def test_the_fig6_pages_quote_pp_n3s_200k_maddpg_p_run(short_runs):
     repro = " ".join((BOOK / "reproduction.md").read_text().split())
     assert f"MADDPG-p ends at {report.quote(x)} ({seeds}) and IS at {report.quote(report.final_per_seed(short_runs, env, 'IS'))}" in repro
     assert "so claim 22 stays *inconclusive* at twice the budget, its point estimate on the paper's side" in repro
-    assert "Claims 21 and 22 are judged at 200,000 steps." in repro
+    assert "Claim 21 is judged at 300,000 steps and claim 22 at 200,000." in repro
     m = load_metrics(BOOK / "results" / run).groupby("step")[["wall_time_s", "cpu_time_s"]].max().loc[200_000]
     assert (f"The 200,000-step PP $N=3$ run logged {m['wall_time_s']:,.0f} s of training wall time and {m['cpu_time_s']:,.0f} s of CPU "
             f"time, beside PP $N=4$'s DIAL run and test runs, against the dry run's 1.77 h from the start "
