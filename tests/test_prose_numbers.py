@@ -1514,10 +1514,12 @@ def test_the_reproduction_page_quotes_the_seeds_that_would_decide(short_runs):
             f"{seeds(p2('IS', 'TarMAC'))}, minus Comm-OA {seeds(p2('IS', 'Comm-OA'))} and minus MADDPG {seeds(p2('IS', 'MADDPG'))} "
             f"(at 200,000 steps these were " + ", ".join(seeds(at200[b]) for b in ("MADDPG-p", "ATOC", "DIAL", "TarMAC", "Comm-OA"))
             + f" and {seeds(at200['MADDPG'])}).") in text
+    assert p2("IS", "MADDPG") is None and p2("IS", "MADDPG-p") is None  # past report.seeds_to_decide's 1,000
     assert min(p3("IS", "ATOC"), p3("IS", "Comm-OA"), p2("IS", "DIAL")) > 100
     means = {lab: report.final_per_seed(short_runs, "PP-N2-v0", lab).mean() for lab in ("IS", "ATOC", "MADDPG-p")}
     above = [lab for lab in ("ATOC", "MADDPG-p") if means[lab] > means["IS"]]
-    assert above, "the reading below names a scheme ahead of IS on PP N=2"
+    assert above == ["ATOC", "MADDPG-p"]  # both 300,000-step means above IS's
+    assert report.difference_ci(*report.final_pair(short_runs, "PP-N2-v0", "IS", "MADDPG-p")[:2])[0] < 0
     assert f"(and on PP $N=2$ its mean is below {listed_names([lab + chr(39) + 's' for lab in above])} at 300,000 steps)" in text
 
 
