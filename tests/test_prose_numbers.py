@@ -1690,7 +1690,9 @@ def fig6_pp_n2_300k_sentences(short_runs) -> dict[str, str]:
                         f"{report.quote(f['IS'])}, {trend_phrase(trend)}: IS minus MADDPG-p is {d['IS', 'MADDPG-p']}, {claim21}, "
                         f"MADDPG-p minus MADDPG is {d['MADDPG-p', 'MADDPG']} and IS minus MADDPG {d['IS', 'MADDPG']}"),
         "fig6 rank": (f"MADDPG-p's mean is the {['highest', 'second highest', 'third highest', 'fourth highest', 'fifth highest', 'sixth highest', 'lowest'][rank]} "
-                      f"of the seven schemes stored there"),
+                      f"of the seven schemes stored there ("
+                      + ", ".join(f"{lab}'s is {means[lab]:.1f}" for lab in sorted((k for k in means if k != "MADDPG-p"), key=means.get, reverse=True)[:2])
+                      + ", {doc}`../reproduction`)"),
         "fig6 cost": (f"The 300,000-step PP $N=2$ run logged {m['wall_time_s']:,.0f} s of training wall time and {m['cpu_time_s']:,.0f} s "
                       f"of CPU time against the dry run's {price:.2f} h from the start ({m['wall_time_s'] / 3600 / price:.2f}x and "
                       f"{m['cpu_time_s'] / 3600 / price:.2f}x; saved in `book/plans`;"),
